@@ -1,0 +1,196 @@
+//! Hyper-parameters of the GBA network and the GhostNet stage table.
+
+use burn::config::Config;
+
+/// The gesture classes of DESIGN §2, in id order (`neutral` first).
+pub const GESTURES_11: [&str; 11] = [
+    "neutral",
+    "smile",
+    "frown",
+    "raise_eyebrows",
+    "blink_left",
+    "blink_right",
+    "mouth_open",
+    "puff_cheeks",
+    "lip_bite",
+    "wink",
+    "head_tilt",
+];
+
+/// The single source of the network's hyper-parameters, saved as `config.json` beside weights.
+#[derive(Config, Debug, PartialEq)]
+pub struct GbaConfig {
+    /// GhostNet width multiplier (timm `ghostnet_050/100/130`: 0.5, 1.0, 1.3).
+    #[config(default = 1.0)]
+    pub width: f64,
+    /// Number of output classes.
+    #[config(default = 11)]
+    pub num_classes: usize,
+    /// Size of the per-frame feature after the projection (the `frame_features` width).
+    #[config(default = 256)]
+    pub proj_dim: usize,
+    /// LSTM hidden size per direction.
+    #[config(default = 128)]
+    pub hidden: usize,
+    /// Temporal attention inner size.
+    #[config(default = 128)]
+    pub attn_dim: usize,
+    /// Square input side in pixels the model was trained for.
+    #[config(default = 112)]
+    pub image_size: usize,
+    /// Frames per classified window (T).
+    #[config(default = 8)]
+    pub frames: usize,
+    /// Source frames between two sampled frames of a window (1 = consecutive frames).
+    #[config(default = 1)]
+    pub frame_stride: usize,
+    /// Class names, in logit order; empty means the default names for `num_classes`.
+    #[config(default = "Vec::new()")]
+    pub class_names: Vec<String>,
+}
+
+impl GbaConfig {
+    /// Class names in logit order: the stored ones, else DESIGN §2's (11 with `neutral`,
+    /// 10 without), else `class_<i>`.
+    pub fn classes(&self) -> Vec<String> {
+        if self.class_names.len() == self.num_classes {
+            return self.class_names.clone();
+        }
+        match self.num_classes {
+            11 => GESTURES_11.iter().map(|s| s.to_string()).collect(),
+            10 => GESTURES_11[1..].iter().map(|s| s.to_string()).collect(),
+            k => (0..k).map(|i| format!("class_{i}")).collect(),
+        }
+    }
+
+    /// Checks the values a network can be built from, naming the first bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.width.is_finite() && self.width > 0.0 && self.width <= 4.0) {
+            return Err(format!("width {} must be in (0, 4]", self.width));
+        }
+        for (name, v) in [
+            ("num_classes", self.num_classes),
+            ("proj_dim", self.proj_dim),
+            ("hidden", self.hidden),
+            ("attn_dim", self.attn_dim),
+            ("frames", self.frames),
+            ("frame_stride", self.frame_stride),
+        ] {
+            if v == 0 {
+                return Err(format!("{name} must be at least 1"));
+            }
+        }
+        if self.image_size < 32 {
+            return Err(format!(
+                "image_size {} must be at least 32 (GhostNet's stride)",
+                self.image_size
+            ));
+        }
+        if !self.class_names.is_empty() && self.class_names.len() != self.num_classes {
+            return Err(format!(
+                "{} class names for {} classes",
+                self.class_names.len(),
+                self.num_classes
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// timm's `make_divisible`: round `v` to a multiple of `divisor`, never below 90% of `v`.
+pub fn make_divisible(v: f64, divisor: usize) -> usize {
+    let d = divisor as f64;
+    let mut new_v = (((v + d / 2.0) as usize) / divisor * divisor).max(divisor);
+    if (new_v as f64) < 0.9 * v {
+        new_v += divisor;
+    }
+    new_v
+}
+
+/// One GhostNet bottleneck row of timm's table: kernel, expansion, output, SE ratio, stride.
+#[derive(Debug, Clone, Copy)]
+pub struct BlockSpec {
+    /// Depthwise kernel size of the stride-2 conv and the shortcut.
+    pub kernel: usize,
+    /// Expanded (middle) channels at width 1.0.
+    pub expansion: usize,
+    /// Output channels at width 1.0.
+    pub out: usize,
+    /// Squeeze-excite reduction ratio; 0 means no SE.
+    pub se_ratio: f64,
+    /// Stride of the block (1 or 2).
+    pub stride: usize,
+}
+
+const fn b(kernel: usize, expansion: usize, out: usize, se_ratio: f64, stride: usize) -> BlockSpec {
+    BlockSpec {
+        kernel,
+        expansion,
+        out,
+        se_ratio,
+        stride,
+    }
+}
+
+/// GhostNet v1's stages (timm `ghostnet.py` `cfgs`), `blocks.0` … `blocks.8`.
+pub const GHOSTNET_STAGES: [&[BlockSpec]; 9] = [
+    &[b(3, 16, 16, 0.0, 1)],
+    &[b(3, 48, 24, 0.0, 2)],
+    &[b(3, 72, 24, 0.0, 1)],
+    &[b(5, 72, 40, 0.25, 2)],
+    &[b(5, 120, 40, 0.25, 1)],
+    &[b(3, 240, 80, 0.0, 2)],
+    &[
+        b(3, 200, 80, 0.0, 1),
+        b(3, 184, 80, 0.0, 1),
+        b(3, 184, 80, 0.0, 1),
+        b(3, 480, 112, 0.25, 1),
+        b(3, 672, 112, 0.25, 1),
+    ],
+    &[b(5, 672, 160, 0.25, 2)],
+    &[
+        b(5, 960, 160, 0.0, 1),
+        b(5, 960, 160, 0.25, 1),
+        b(5, 960, 160, 0.0, 1),
+        b(5, 960, 160, 0.25, 1),
+    ],
+];
+
+/// Stem channels at a width.
+pub fn stem_channels(width: f64) -> usize {
+    make_divisible(16.0 * width, 4)
+}
+
+/// Channels of the final 1×1 ConvBnAct (`blocks.9`), the feature-map depth.
+pub fn feature_channels(width: f64) -> usize {
+    make_divisible(960.0 * width, 4)
+}
+
+/// The width whose stem has `stem` channels, among timm's supported widths.
+pub fn width_from_stem(stem: usize) -> Option<f64> {
+    [0.5, 1.0, 1.3, 0.75, 1.5, 2.0]
+        .into_iter()
+        .find(|&w| stem_channels(w) == stem)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn make_divisible_matches_timm() {
+        assert_eq!(make_divisible(18.0, 4), 20);
+        assert_eq!(make_divisible(30.0, 4), 32);
+        assert_eq!(make_divisible(120.0, 4), 120);
+        assert_eq!(stem_channels(1.3), 20);
+        assert_eq!(stem_channels(0.5), 8);
+        assert_eq!(feature_channels(1.0), 960);
+    }
+
+    #[test]
+    fn width_is_recovered_from_the_stem() {
+        for w in [0.5, 1.0, 1.3] {
+            assert_eq!(width_from_stem(stem_channels(w)), Some(w));
+        }
+    }
+}

@@ -1,0 +1,47 @@
+//! The model crate's error type.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong building, loading or running the network.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A safetensors file could not be parsed.
+    #[error("{path}: not a valid safetensors file: {message}")]
+    Safetensors {
+        /// The file.
+        path: PathBuf,
+        /// What the parser said.
+        message: String,
+    },
+    /// A weights file does not match the network (missing, extra, mis-shaped tensors).
+    #[error("weights do not match the network:\n  {}", .problems.join("\n  "))]
+    Mismatch {
+        /// One line per problem, each naming its tensor.
+        problems: Vec<String>,
+    },
+    /// The configuration cannot describe a network.
+    #[error("invalid model config: {0}")]
+    Config(String),
+    /// An input of the wrong shape.
+    #[error("bad input shape: {0}")]
+    Shape(String),
+    /// A `.npy` file that is not what we read.
+    #[error("{path}: {message}")]
+    Npy {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
+}
+
+/// Shorthand for results of this crate.
+pub type Result<T> = std::result::Result<T, ModelError>;

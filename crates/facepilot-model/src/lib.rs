@@ -9,6 +9,7 @@
 pub mod attention;
 pub mod config;
 pub mod conv_bn;
+pub mod engine;
 pub mod error;
 pub mod gba;
 pub mod ghost;

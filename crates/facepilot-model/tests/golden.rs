@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
+use facepilot_model::engine::FastGba;
 use facepilot_model::gba::Gba;
 use facepilot_model::ghostnet::GhostNet;
 use facepilot_model::lstm::BiLstm;
@@ -77,9 +78,37 @@ fn whole_network_and_every_intermediate_match() {
     assert_close("forward()", net.forward(clip.clone()), "gba_logits.npy");
     assert_close(
         "folded forward()",
-        net.fold().forward(clip),
+        net.clone().fold().forward(clip.clone()),
         "gba_logits.npy",
     );
+    // The inference engine reproduces the feature map and the logits.
+    let fast = FastGba::new(&net);
+    let [b, t, c, h, w] = clip.dims();
+    let frames: Vec<f32> = clip
+        .clone()
+        .reshape([b * t, c, h, w])
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec()
+        .unwrap();
+    let mut fmaps = Vec::new();
+    for f in frames.chunks_exact(c * h * w) {
+        fmaps.extend(fast.engine.feature_map(f, h).0);
+    }
+    let fmap = Tensor::<4>::from_data(TensorData::new(fmaps, [8, 960, 4, 4]), &device);
+    assert_close("engine fmap", fmap, "gba_dbg_fmap.npy");
+    assert_close(
+        "engine forward()",
+        fast.forward(clip.clone()),
+        "gba_logits.npy",
+    );
+    let one = clip.narrow(1, 0, 1).reshape([1, c, h, w]);
+    let single = fast.engine.frame_features(one.clone());
+    let diff: f32 = (single - net.frame_features(one))
+        .abs()
+        .max()
+        .into_scalar::<f32>();
+    assert!(diff < TOL, "single-frame engine features differ by {diff}");
 }
 
 #[test]

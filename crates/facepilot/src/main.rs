@@ -1,1 +1,39 @@
-fn main() {}
+//! `facepilot`: drive a robot with your face. A thin CLI over the workspace's crates.
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+
+/// Drive a robot with your face.
+#[derive(Parser, Debug)]
+#[command(name = "facepilot", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Parameters per part and multiply-adds per frame and per clip of the GBA network.
+    Info(cmd::info::InfoArgs),
+    /// Run the GBA network on a clip stored as .npy (B, T, 3, S, S) f32, already normalised.
+    Predict(cmd::predict::PredictArgs),
+    /// Benchmarks (model).
+    Bench(cmd::bench::BenchArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Info(a) => cmd::info::run(a),
+        Command::Predict(a) => cmd::predict::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Installs what facepilot needs beyond the Rust toolchain, on Debian. Safe to run again.
+#   scripts/setup.sh            the core (nothing extra today beyond a C compiler and python3)
+#   scripts/setup.sh --bench    also ONNX Runtime + NumPy, for `facepilot bench model`'s anchor
+set -euo pipefail
+need=()
+command -v cc >/dev/null || need+=(build-essential)
+command -v python3 >/dev/null || need+=(python3 python3-pip)
+command -v pkg-config >/dev/null || need+=(pkg-config)
+if [ ${#need[@]} -gt 0 ]; then
+  sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
+  $sudo_cmd apt-get update
+  $sudo_cmd apt-get install -y "${need[@]}"
+fi
+if [ "${1:-}" = "--bench" ]; then
+  python3 -m pip install --quiet onnxruntime numpy
+fi
+echo "setup done"

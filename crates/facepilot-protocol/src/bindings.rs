@@ -1,0 +1,263 @@
+//! Binding profiles: which gesture sends which command, and how a gesture becomes an event
+//! (thresholds, voting, tap/hold, cool-down). TOML, user-editable; the default is DESIGN §2.
+//!
+//! ```toml
+//! name = "default"
+//! classes = ["neutral", "smile", …]      # optional: the recognizer's classes, in logit order
+//!
+//! [bindings]                              # gesture = command (several gestures may share one)
+//! smile = "FWD"
+//!
+//! [events]
+//! threshold = 0.7                         # probability a gesture needs (per-gesture below)
+//! votes = 3                               # … in at least `votes` of the last `window` frames
+//! window = 5
+//! cooldown_ms = 400                       # no repeat of the same gesture's event within this
+//! face_lost_ms = 300                      # no face this long → STOP
+//!
+//! [thresholds]
+//! wink = 0.8
+//!
+//! [triggers]                              # "tap" (once per gesture) or "hold" (repeat while held)
+//! smile = "tap"
+//! ```
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::command::Command;
+
+/// The gestures of DESIGN §2 with their default commands (`neutral` sends none).
+pub const DEFAULT_BINDINGS: [(&str, Option<Command>); 11] = [
+    ("neutral", None),
+    ("smile", Some(Command::Forward)),
+    ("frown", Some(Command::Backward)),
+    ("raise_eyebrows", Some(Command::IncreaseSpeed)),
+    ("blink_left", Some(Command::TurnLeft)),
+    ("blink_right", Some(Command::TurnRight)),
+    ("mouth_open", Some(Command::Arm)),
+    ("puff_cheeks", Some(Command::Disarm)),
+    ("lip_bite", Some(Command::Pick)),
+    ("wink", Some(Command::Drop)),
+    ("head_tilt", Some(Command::RotateCamera)),
+];
+
+/// When a recognised gesture fires.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Trigger {
+    /// Once when the gesture starts; again only after it ended (and the cool-down).
+    #[default]
+    Tap,
+    /// Repeatedly while the gesture is held, every cool-down.
+    Hold,
+}
+
+/// How probabilities become events.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EventSettings {
+    /// Probability a gesture needs, unless `thresholds` says otherwise.
+    pub threshold: f32,
+    /// Frames (of the last `window`) whose top class must be the gesture.
+    pub votes: usize,
+    /// Voting window, frames.
+    pub window: usize,
+    /// Minimum time between two events of the same gesture, ms.
+    pub cooldown_ms: u64,
+    /// No face for this long → `STOP` (DESIGN: 300 ms).
+    pub face_lost_ms: u64,
+}
+
+impl Default for EventSettings {
+    fn default() -> Self {
+        Self { threshold: 0.7, votes: 3, window: 5, cooldown_ms: 400, face_lost_ms: 300 }
+    }
+}
+
+/// A binding profile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Profile {
+    /// A name for people.
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// The recognizer's classes in logit order; DESIGN §2's when absent.
+    #[serde(default = "default_classes")]
+    pub classes: Vec<String>,
+    /// Gesture → command.
+    #[serde(default)]
+    pub bindings: BTreeMap<String, Command>,
+    /// Event settings.
+    #[serde(default)]
+    pub events: EventSettings,
+    /// Per-gesture probability thresholds.
+    #[serde(default)]
+    pub thresholds: BTreeMap<String, f32>,
+    /// Per-gesture triggers (default tap).
+    #[serde(default)]
+    pub triggers: BTreeMap<String, Trigger>,
+}
+
+fn default_name() -> String {
+    "default".into()
+}
+
+fn default_classes() -> Vec<String> {
+    DEFAULT_BINDINGS.iter().map(|(g, _)| g.to_string()).collect()
+}
+
+/// A profile that cannot be used, naming what is wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum ProfileError {
+    /// Unreadable file.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Not valid TOML, or a value of the wrong type, or an unknown command.
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// What the parser said (it names the key and line).
+        message: String,
+    },
+    /// A semantic problem.
+    #[error("{path}: {message}")]
+    Invalid {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl Default for Profile {
+    fn default() -> Self {
+        Self {
+            name: default_name(),
+            classes: default_classes(),
+            bindings: DEFAULT_BINDINGS.iter().filter_map(|(g, c)| c.map(|c| (g.to_string(), c))).collect(),
+            events: EventSettings::default(),
+            thresholds: BTreeMap::new(),
+            triggers: BTreeMap::from([
+                ("smile".to_string(), Trigger::Tap),
+                ("frown".to_string(), Trigger::Tap),
+            ]),
+        }
+    }
+}
+
+impl Profile {
+    /// Reads and checks a TOML profile.
+    pub fn load(path: &Path) -> Result<Self, ProfileError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Io { path: p.clone(), source })?;
+        Self::parse(&text, &p)
+    }
+
+    /// Parses and checks TOML text (`origin` names it in errors).
+    pub fn parse(text: &str, origin: &str) -> Result<Self, ProfileError> {
+        let profile: Profile = toml::from_str(text).map_err(|e| ProfileError::Parse {
+            path: origin.to_string(),
+            message: e.to_string().replace(
+                "unknown variant",
+                "unknown command (or value); expected one of FWD BWD IS LT RT ARM DIS PCK DRP RC STOP:",
+            ),
+        })?;
+        profile.check().map_err(|message| ProfileError::Invalid { path: origin.to_string(), message })?;
+        Ok(profile)
+    }
+
+    /// The profile as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_default()
+    }
+
+    /// Checks gesture names against the classes, thresholds and event settings.
+    pub fn check(&self) -> Result<(), String> {
+        let known = |g: &str| self.classes.iter().any(|c| c == g);
+        let names = self.classes.join(", ");
+        for (table, keys) in [
+            ("bindings", self.bindings.keys().collect::<Vec<_>>()),
+            ("thresholds", self.thresholds.keys().collect()),
+            ("triggers", self.triggers.keys().collect()),
+        ] {
+            if let Some(g) = keys.into_iter().find(|g| !known(g)) {
+                return Err(format!("[{table}] names unknown gesture `{g}` (classes: {names})"));
+            }
+        }
+        if self.bindings.contains_key("neutral") {
+            return Err("[bindings] binds `neutral`: neutral behaviour must never send a command".into());
+        }
+        for (g, &t) in &self.thresholds {
+            if !(0.0..=1.0).contains(&t) {
+                return Err(format!("[thresholds] {g} = {t} is not a probability in [0, 1]"));
+            }
+        }
+        let e = &self.events;
+        if !(0.0..=1.0).contains(&e.threshold) {
+            return Err(format!("[events] threshold = {} is not a probability in [0, 1]", e.threshold));
+        }
+        if e.window == 0 || e.votes == 0 || e.votes > e.window {
+            return Err(format!("[events] votes = {} must be between 1 and window = {}", e.votes, e.window));
+        }
+        Ok(())
+    }
+
+    /// The command a gesture sends, if any.
+    pub fn command(&self, gesture: &str) -> Option<Command> {
+        self.bindings.get(gesture).copied()
+    }
+
+    /// The probability a gesture needs.
+    pub fn threshold(&self, gesture: &str) -> f32 {
+        self.thresholds.get(gesture).copied().unwrap_or(self.events.threshold)
+    }
+
+    /// How a gesture triggers.
+    pub fn trigger(&self, gesture: &str) -> Trigger {
+        self.triggers.get(gesture).copied().unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_is_design_section_2_and_round_trips() {
+        let p = Profile::default();
+        assert_eq!(p.command("smile"), Some(Command::Forward));
+        assert_eq!(p.command("head_tilt"), Some(Command::RotateCamera));
+        assert_eq!(p.command("neutral"), None);
+        let again = Profile::parse(&p.to_toml(), "x").unwrap();
+        assert_eq!(again, p);
+    }
+
+    #[test]
+    fn several_gestures_may_share_a_command() {
+        let p = Profile::parse("[bindings]\nsmile = \"FWD\"\nraise_eyebrows = \"FWD\"\n", "x").unwrap();
+        assert_eq!(p.command("raise_eyebrows"), Some(Command::Forward));
+    }
+
+    #[test]
+    fn bad_profiles_name_the_problem() {
+        let e = Profile::parse("[bindings]\nsneeze = \"FWD\"\n", "p.toml").unwrap_err().to_string();
+        assert!(e.contains("unknown gesture `sneeze`"), "{e}");
+        let e = Profile::parse("[bindings]\nsmile = \"JUMP\"\n", "p.toml").unwrap_err().to_string();
+        assert!(e.contains("JUMP") && e.contains("unknown command"), "{e}");
+        let e = Profile::parse("[bindings]\nneutral = \"FWD\"\n", "p.toml").unwrap_err().to_string();
+        assert!(e.contains("neutral"), "{e}");
+        let e = Profile::parse("[events]\nvotes = 9\nwindow = 3\n", "p.toml").unwrap_err().to_string();
+        assert!(e.contains("votes"), "{e}");
+        let e = Profile::parse("[bindings\n", "p.toml").unwrap_err().to_string();
+        assert!(e.contains("p.toml"), "{e}");
+    }
+}

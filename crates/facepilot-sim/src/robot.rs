@@ -1,0 +1,185 @@
+//! A robot's controller: the command state machine (DESIGN §2) and the forces that realise
+//! it on a differential-drive body (it can push along its heading and turn; it cannot slide).
+
+use std::f32::consts::PI;
+
+use facepilot_protocol::Command;
+
+/// Linear speed per speed level, m/s.
+pub const SPEEDS_MPS: [f32; 3] = [0.3, 0.6, 1.0];
+/// Default turn step (DESIGN: 30°).
+pub const TURN_STEP_RAD: f32 = PI / 6.0;
+/// Default camera step (DESIGN: 45°).
+pub const CAMERA_STEP_RAD: f32 = PI / 4.0;
+
+/// What the robot is asked to do with its wheels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Motion {
+    /// Brake to a halt.
+    Idle,
+    /// Drive forward at the current speed.
+    Forward,
+    /// Drive backward at the current speed.
+    Backward,
+}
+
+/// The command-level state of one robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Controller {
+    /// Motors enabled.
+    pub armed: bool,
+    /// `DIS` latched until `ARM`.
+    pub stopped: bool,
+    /// 1–3.
+    pub speed_level: u8,
+    /// Wheel intent.
+    pub motion: Motion,
+    /// Heading the robot turns to, radians.
+    pub target_yaw: f32,
+    /// Camera yaw relative to the body, radians in (−π, π].
+    pub camera_yaw: f32,
+    /// Turn step, radians.
+    pub turn_step: f32,
+    /// The last command executed.
+    pub last_command: Option<Command>,
+}
+
+/// What a command asks of the world beyond the controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Effect {
+    /// Nothing more.
+    None,
+    /// Pick the nearest object in reach.
+    Pick,
+    /// Drop the held object.
+    Drop,
+}
+
+impl Controller {
+    /// A disarmed robot at speed level 1 facing `yaw`.
+    pub fn new(yaw: f32) -> Self {
+        Self {
+            armed: false,
+            stopped: false,
+            speed_level: 1,
+            motion: Motion::Idle,
+            target_yaw: yaw,
+            camera_yaw: 0.0,
+            turn_step: TURN_STEP_RAD,
+            last_command: None,
+        }
+    }
+
+    /// Applies a command, or says why it cannot be applied now.
+    pub fn apply(&mut self, c: Command, current_yaw: f32) -> Result<Effect, String> {
+        let needs_arm = !matches!(c, Command::Arm | Command::Disarm | Command::Stop | Command::RotateCamera);
+        if needs_arm && !self.armed {
+            return Err(if self.stopped {
+                format!("{c} refused: stopped (DIS latched); send ARM first")
+            } else {
+                format!("{c} refused: motors disarmed; send ARM first")
+            });
+        }
+        let effect = match c {
+            Command::Forward => {
+                self.motion = Motion::Forward;
+                Effect::None
+            }
+            Command::Backward => {
+                self.motion = Motion::Backward;
+                Effect::None
+            }
+            Command::Stop => {
+                self.motion = Motion::Idle;
+                self.target_yaw = current_yaw;
+                Effect::None
+            }
+            Command::IncreaseSpeed => {
+                self.speed_level = self.speed_level % 3 + 1;
+                Effect::None
+            }
+            Command::TurnLeft => {
+                self.target_yaw = wrap(self.target_yaw + self.turn_step);
+                Effect::None
+            }
+            Command::TurnRight => {
+                self.target_yaw = wrap(self.target_yaw - self.turn_step);
+                Effect::None
+            }
+            Command::Arm => {
+                self.armed = true;
+                self.stopped = false;
+                Effect::None
+            }
+            Command::Disarm => {
+                self.armed = false;
+                self.stopped = true;
+                self.motion = Motion::Idle;
+                self.target_yaw = current_yaw;
+                Effect::None
+            }
+            Command::Pick => Effect::Pick,
+            Command::Drop => Effect::Drop,
+            Command::RotateCamera => {
+                self.camera_yaw = wrap(self.camera_yaw + CAMERA_STEP_RAD);
+                Effect::None
+            }
+        };
+        self.last_command = Some(c);
+        Ok(effect)
+    }
+
+    /// The forward speed it wants, m/s (negative backwards).
+    pub fn target_speed(&self) -> f32 {
+        let v = SPEEDS_MPS[(self.speed_level.clamp(1, 3) - 1) as usize];
+        match (self.armed, self.motion) {
+            (true, Motion::Forward) => v,
+            (true, Motion::Backward) => -v,
+            _ => 0.0,
+        }
+    }
+}
+
+/// Wraps an angle into (−π, π].
+pub fn wrap(a: f32) -> f32 {
+    let mut a = (a + PI).rem_euclid(2.0 * PI) - PI;
+    if a <= -PI {
+        a += 2.0 * PI;
+    }
+    a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn disarm_latches_until_arm() {
+        let mut c = Controller::new(0.0);
+        assert!(c.apply(Command::Forward, 0.0).is_err());
+        c.apply(Command::Arm, 0.0).unwrap();
+        c.apply(Command::Forward, 0.0).unwrap();
+        assert!(c.target_speed() > 0.0);
+        c.apply(Command::Disarm, 0.0).unwrap();
+        assert_eq!(c.target_speed(), 0.0);
+        let e = c.apply(Command::Forward, 0.0).unwrap_err();
+        assert!(e.contains("DIS latched"), "{e}");
+        c.apply(Command::Stop, 0.0).unwrap(); // STOP does not clear it
+        assert!(c.stopped);
+        c.apply(Command::Arm, 0.0).unwrap();
+        assert!(!c.stopped);
+    }
+
+    #[test]
+    fn speed_wraps_and_turns_step() {
+        let mut c = Controller::new(0.0);
+        c.apply(Command::Arm, 0.0).unwrap();
+        for want in [2, 3, 1] {
+            c.apply(Command::IncreaseSpeed, 0.0).unwrap();
+            assert_eq!(c.speed_level, want);
+        }
+        c.apply(Command::TurnLeft, 0.0).unwrap();
+        assert!((c.target_yaw - TURN_STEP_RAD).abs() < 1e-6);
+        assert!((wrap(3.0 * PI) - PI).abs() < 1e-5);
+    }
+}

@@ -1,0 +1,114 @@
+//! The simulator behind the protocol server: one task owns the [`World`], applies commands
+//! the moment they arrive (so an ack means the robot has its new set-point), and steps the
+//! physics at the fixed rate, paced to the wall clock.
+
+use std::time::{Duration, Instant};
+
+use facepilot_protocol::server::{BackendRequest, Execution, RunningServer, ServeError, ServerConfig, serve};
+use facepilot_protocol::{Command, now_us};
+use serde::Serialize;
+use tokio::sync::{broadcast, mpsc, watch};
+use tokio::task::JoinHandle;
+
+use crate::world::{STEP_HZ, Snapshot, World};
+
+/// One command the simulator judged, for logs and displays.
+#[derive(Debug, Clone, Serialize)]
+pub struct CommandLog {
+    /// Server time, µs.
+    pub t_us: u64,
+    /// The robot.
+    pub robot: String,
+    /// The command.
+    pub command: Command,
+    /// `None` when executed, else why it was refused.
+    pub refused: Option<String>,
+}
+
+/// A running simulator server.
+pub struct SimServer {
+    /// The protocol side (ports, shutdown).
+    pub server: RunningServer,
+    /// The world, updated every step.
+    pub snapshots: watch::Receiver<Snapshot>,
+    /// Every command judged.
+    pub log: broadcast::Sender<CommandLog>,
+    stop: broadcast::Sender<()>,
+    task: JoinHandle<World>,
+}
+
+impl SimServer {
+    /// Stops serving and returns the world as it ended.
+    pub async fn shutdown(self) -> World {
+        self.server.shutdown().await;
+        let _ = self.stop.send(());
+        match self.task.await {
+            Ok(w) => w,
+            Err(e) => std::panic::resume_unwind(e.into_panic()),
+        }
+    }
+}
+
+/// Serves `world` on `config`'s ports and runs it in real time.
+pub async fn start(world: World, mut config: ServerConfig) -> Result<SimServer, ServeError> {
+    config.robots = world.robot_names();
+    let (tx, rx) = mpsc::channel(1024);
+    let t = now_us();
+    let (state_tx, state_rx) = watch::channel(world.states(t));
+    let (snap_tx, snapshots) = watch::channel(world.snapshot(t));
+    let server = serve(config, tx, state_rx).await?;
+    let (log, _) = broadcast::channel(256);
+    let (stop, stop_rx) = broadcast::channel(1);
+    let task = tokio::spawn(run(world, rx, state_tx, snap_tx, log.clone(), stop_rx));
+    Ok(SimServer { server, snapshots, log, stop, task })
+}
+
+async fn run(
+    mut world: World,
+    mut rx: mpsc::Receiver<BackendRequest>,
+    states: watch::Sender<Vec<facepilot_protocol::RobotState>>,
+    snapshots: watch::Sender<Snapshot>,
+    log: broadcast::Sender<CommandLog>,
+    mut stop: broadcast::Receiver<()>,
+) -> World {
+    let start = Instant::now();
+    let sim_start = world.time_s();
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / STEP_HZ));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        tokio::select! {
+            _ = stop.recv() => return world,
+            req = rx.recv() => match req {
+                None => return world,
+                Some(BackendRequest::Alive { robot }) => world.alive(robot),
+                Some(BackendRequest::Execute { robot, command, reply, .. }) => {
+                    let result = world.execute(robot, command);
+                    let t_us = now_us();
+                    let state = world.state(robot, t_us);
+                    let _ = log.send(CommandLog {
+                        t_us,
+                        robot: state.robot.clone(),
+                        command,
+                        refused: result.as_ref().err().cloned(),
+                    });
+                    states.send_modify(|s| if let Some(slot) = s.get_mut(robot) { *slot = state.clone() });
+                    let _ = reply.send(Execution { result, executed_at_us: t_us, state });
+                }
+            },
+            _ = tick.tick() => {
+                // Catch up with the wall clock, at most a quarter second at a time.
+                let due = sim_start + start.elapsed().as_secs_f64();
+                let mut n = 0;
+                while world.time_s() + 0.5 / STEP_HZ < due && n < 30 {
+                    world.step();
+                    n += 1;
+                }
+                if n > 0 {
+                    let t_us = now_us();
+                    states.send_replace(world.states(t_us));
+                    snapshots.send_replace(world.snapshot(t_us));
+                }
+            }
+        }
+    }
+}

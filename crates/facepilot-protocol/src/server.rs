@@ -21,7 +21,8 @@ use crate::error::error_message;
 use crate::fragment::{Fragmenter, Reassembler};
 use crate::frame::{Frame, MAX_DATAGRAM, encode_line, next_frame, parse_datagram};
 use crate::message::{
-    Ack, AckStatus, CommandMsg, HeartbeatAck, Message, PROTOCOL_VERSION, RobotPort, RobotState, Robots, Welcome,
+    Ack, AckStatus, CommandMsg, HeartbeatAck, Message, PROTOCOL_VERSION, RobotPort, RobotState,
+    Robots, Welcome,
 };
 use crate::session::{Sessions, Verdict};
 use crate::time::now_us;
@@ -160,23 +161,45 @@ pub async fn serve(
     let mut udps = Vec::new();
     let mut ports = Vec::new();
     for (i, robot) in config.robots.iter().enumerate() {
-        let want = if config.port == 0 { 0 } else { config.port + i as u16 };
+        let want = if config.port == 0 {
+            0
+        } else {
+            config.port + i as u16
+        };
         let addr = SocketAddr::new(config.bind, want);
-        let l = TcpListener::bind(addr).await.map_err(|source| ServeError::Bind { addr, source })?;
-        let tcp = l.local_addr().map_err(|source| ServeError::Bind { addr, source })?.port();
+        let l = TcpListener::bind(addr)
+            .await
+            .map_err(|source| ServeError::Bind { addr, source })?;
+        let tcp = l
+            .local_addr()
+            .map_err(|source| ServeError::Bind { addr, source })?
+            .port();
         let udp = if config.udp {
             let uaddr = SocketAddr::new(config.bind, tcp);
-            let u = UdpSocket::bind(uaddr).await.map_err(|source| ServeError::Bind { addr: uaddr, source })?;
+            let u = UdpSocket::bind(uaddr)
+                .await
+                .map_err(|source| ServeError::Bind {
+                    addr: uaddr,
+                    source,
+                })?;
             udps.push((i, u));
             Some(tcp)
         } else {
             None
         };
         listeners.push((i, l));
-        ports.push(RobotPort { robot: robot.clone(), tcp, udp });
+        ports.push(RobotPort {
+            robot: robot.clone(),
+            tcp,
+            udp,
+        });
     }
     let shared = Arc::new(Shared {
-        sessions: config.robots.iter().map(|_| Mutex::new(Sessions::default())).collect(),
+        sessions: config
+            .robots
+            .iter()
+            .map(|_| Mutex::new(Sessions::default()))
+            .collect(),
         config,
         ports: ports.clone(),
         backend,
@@ -186,15 +209,34 @@ pub async fn serve(
     let (shutdown, _) = broadcast::channel(1);
     let mut tasks = Vec::new();
     for (i, l) in listeners {
-        tasks.push(tokio::spawn(accept_loop(Arc::clone(&shared), i, l, shutdown.subscribe())));
+        tasks.push(tokio::spawn(accept_loop(
+            Arc::clone(&shared),
+            i,
+            l,
+            shutdown.subscribe(),
+        )));
     }
     for (i, u) in udps {
-        tasks.push(tokio::spawn(udp_loop(Arc::clone(&shared), i, u, shutdown.subscribe())));
+        tasks.push(tokio::spawn(udp_loop(
+            Arc::clone(&shared),
+            i,
+            u,
+            shutdown.subscribe(),
+        )));
     }
-    Ok(RunningServer { ports, shutdown, tasks })
+    Ok(RunningServer {
+        ports,
+        shutdown,
+        tasks,
+    })
 }
 
-async fn accept_loop(shared: Arc<Shared>, robot: usize, listener: TcpListener, mut stop: broadcast::Receiver<()>) {
+async fn accept_loop(
+    shared: Arc<Shared>,
+    robot: usize,
+    listener: TcpListener,
+    mut stop: broadcast::Receiver<()>,
+) {
     let permits = Arc::new(Semaphore::new(shared.config.max_connections));
     let mut conns = Vec::new();
     let mut backoff = Duration::from_millis(10);
@@ -218,7 +260,11 @@ async fn accept_loop(shared: Arc<Shared>, robot: usize, listener: TcpListener, m
         };
         let _ = stream.set_nodelay(true);
         let Ok(permit) = Arc::clone(&permits).try_acquire_owned() else {
-            let msg = error_message("too_many_connections", "connection limit reached; try later", None);
+            let msg = error_message(
+                "too_many_connections",
+                "connection limit reached; try later",
+                None,
+            );
             let _ = stream.write_all(&encode_line(&msg)).await;
             continue;
         };
@@ -251,36 +297,74 @@ async fn handle(shared: &Shared, peer: &mut Peer, msg: Message) -> (Vec<Message>
     match msg {
         Message::Hello(h) => {
             if h.protocol != PROTOCOL_VERSION {
-                let m = format!("protocol {} not supported (this server speaks {PROTOCOL_VERSION})", h.protocol);
+                let m = format!(
+                    "protocol {} not supported (this server speaks {PROTOCOL_VERSION})",
+                    h.protocol
+                );
                 return (vec![error_message("protocol_version", m, None)], true);
             }
             if let Some(token) = &shared.config.token
                 && h.token.as_deref() != Some(token.as_str())
             {
-                let m = if h.token.is_some() { "wrong token" } else { "this server needs a token in hello" };
+                let m = if h.token.is_some() {
+                    "wrong token"
+                } else {
+                    "this server needs a token in hello"
+                };
                 return (vec![error_message("unauthorized", m, None)], true);
             }
             if &h.robot != robot_name {
-                let m = format!("this port serves robot `{robot_name}`, not `{}` (ask `robots` for the map)", h.robot);
+                let m = format!(
+                    "this port serves robot `{robot_name}`, not `{}` (ask `robots` for the map)",
+                    h.robot
+                );
                 return (vec![error_message("wrong_robot", m, None)], false);
             }
             peer.client = Some(h.client);
             peer.compress = h.compress;
             let session = {
-                let mut n = shared.next_session.lock().unwrap_or_else(|e| e.into_inner());
+                let mut n = shared
+                    .next_session
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner());
                 *n += 1;
                 *n
             };
-            let w = Welcome { robot: robot_name.clone(), session, server_time_us: now_us(), compress: h.compress };
+            let w = Welcome {
+                robot: robot_name.clone(),
+                session,
+                server_time_us: now_us(),
+                compress: h.compress,
+            };
             (vec![Message::Welcome(w)], false)
         }
-        Message::Robots(_) => (vec![Message::Robots(Robots { robots: Some(shared.ports.clone()) })], false),
+        Message::Robots(_) => (
+            vec![Message::Robots(Robots {
+                robots: Some(shared.ports.clone()),
+            })],
+            false,
+        ),
         Message::Heartbeat(hb) => {
             if peer.client.is_none() {
-                return (vec![error_message("no_hello", "send hello before heartbeats", Some(hb.seq))], false);
+                return (
+                    vec![error_message(
+                        "no_hello",
+                        "send hello before heartbeats",
+                        Some(hb.seq),
+                    )],
+                    false,
+                );
             }
-            let _ = shared.backend.try_send(BackendRequest::Alive { robot: peer.robot });
-            (vec![Message::HeartbeatAck(HeartbeatAck { seq: hb.seq, server_time_us: now_us() })], false)
+            let _ = shared
+                .backend
+                .try_send(BackendRequest::Alive { robot: peer.robot });
+            (
+                vec![Message::HeartbeatAck(HeartbeatAck {
+                    seq: hb.seq,
+                    server_time_us: now_us(),
+                })],
+                false,
+            )
         }
         Message::Subscribe(_) => {
             peer.subscribed = true;
@@ -306,26 +390,64 @@ async fn command(shared: &Shared, peer: &Peer, c: CommandMsg) -> Message {
         let m = format!("this port serves robot `{robot_name}`, not `{}`", c.robot);
         return error_message("wrong_robot", m, Some(c.seq));
     }
-    let current = || shared.states.borrow().get(peer.robot).cloned().unwrap_or_default();
-    let ack = |status, reason: Option<String>, executed_at_us, state| {
-        Message::Ack(Ack { client: client.clone(), seq: c.seq, status, reason, received_at_us, executed_at_us, state })
+    let current = || {
+        shared
+            .states
+            .borrow()
+            .get(peer.robot)
+            .cloned()
+            .unwrap_or_default()
     };
-    let verdict = shared.sessions[peer.robot].lock().unwrap_or_else(|e| e.into_inner()).judge(&client, c.seq, c.command);
+    let ack = |status, reason: Option<String>, executed_at_us, state| {
+        Message::Ack(Ack {
+            client: client.clone(),
+            seq: c.seq,
+            status,
+            reason,
+            received_at_us,
+            executed_at_us,
+            state,
+        })
+    };
+    let verdict = shared.sessions[peer.robot]
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .judge(&client, c.seq, c.command);
     match verdict {
         Verdict::Duplicate(done) => {
             let reason = Some(format!("seq {} was already applied", c.seq));
-            ack(AckStatus::Duplicate, reason, done.unwrap_or(received_at_us), current())
+            ack(
+                AckStatus::Duplicate,
+                reason,
+                done.unwrap_or(received_at_us),
+                current(),
+            )
         }
-        Verdict::Reject(reason) => ack(AckStatus::Rejected, Some(reason), received_at_us, current()),
+        Verdict::Reject(reason) => {
+            ack(AckStatus::Rejected, Some(reason), received_at_us, current())
+        }
         Verdict::Apply => {
             let (tx, rx) = oneshot::channel();
-            let req = BackendRequest::Execute { robot: peer.robot, command: c.command, received_at_us, reply: tx };
+            let req = BackendRequest::Execute {
+                robot: peer.robot,
+                command: c.command,
+                received_at_us,
+                reply: tx,
+            };
             let outcome = match shared.backend.send(req).await {
-                Ok(()) => tokio::time::timeout(Duration::from_secs(2), rx).await.ok().and_then(Result::ok),
+                Ok(()) => tokio::time::timeout(Duration::from_secs(2), rx)
+                    .await
+                    .ok()
+                    .and_then(Result::ok),
                 Err(_) => None,
             };
             match outcome {
-                None => ack(AckStatus::Rejected, Some("the robot backend is not responding".into()), now_us(), current()),
+                None => ack(
+                    AckStatus::Rejected,
+                    Some("the robot backend is not responding".into()),
+                    now_us(),
+                    current(),
+                ),
                 Some(ex) => {
                     shared.sessions[peer.robot]
                         .lock()
@@ -333,7 +455,12 @@ async fn command(shared: &Shared, peer: &Peer, c: CommandMsg) -> Message {
                         .executed(&client, c.seq, ex.executed_at_us);
                     match ex.result {
                         Ok(()) => ack(AckStatus::Executed, None, ex.executed_at_us, ex.state),
-                        Err(reason) => ack(AckStatus::Rejected, Some(reason), ex.executed_at_us, ex.state),
+                        Err(reason) => ack(
+                            AckStatus::Rejected,
+                            Some(reason),
+                            ex.executed_at_us,
+                            ex.state,
+                        ),
                     }
                 }
             }
@@ -349,7 +476,12 @@ async fn tcp_connection(
 ) -> std::io::Result<()> {
     let (mut rd, mut wr) = stream.into_split();
     let mut buf = BytesMut::with_capacity(4096);
-    let mut peer = Peer { robot, client: None, subscribed: false, compress: false };
+    let mut peer = Peer {
+        robot,
+        client: None,
+        subscribed: false,
+        compress: false,
+    };
     let mut tick = tokio::time::interval(shared.config.state_period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
@@ -402,7 +534,12 @@ struct UdpPeer {
     last_seen: Instant,
 }
 
-async fn udp_loop(shared: Arc<Shared>, robot: usize, socket: UdpSocket, mut stop: broadcast::Receiver<()>) {
+async fn udp_loop(
+    shared: Arc<Shared>,
+    robot: usize,
+    socket: UdpSocket,
+    mut stop: broadcast::Receiver<()>,
+) {
     let mut peers: HashMap<SocketAddr, UdpPeer> = HashMap::new();
     let mut reassembler = Reassembler::new(Duration::from_secs(1));
     let mut buf = vec![0u8; 64 * 1024];

@@ -47,7 +47,9 @@ impl Sessions {
             // A motion set-point overtaken by a newer command is stale intent.
             if seq < h && !command.is_discrete() {
                 s.seen.insert(seq, None);
-                return Verdict::Reject(format!("stale motion set-point: seq {seq} arrived after seq {h}"));
+                return Verdict::Reject(format!(
+                    "stale motion set-point: seq {seq} arrived after seq {h}"
+                ));
             }
         }
         s.seen.insert(seq, None);
@@ -81,7 +83,10 @@ mod tests {
         assert_eq!(s.judge("c", 2, Command::Arm), Verdict::Duplicate(Some(100)));
         assert_eq!(s.judge("c", 1, Command::TurnLeft), Verdict::Apply); // late but discrete
         assert_eq!(s.judge("c", 1, Command::TurnLeft), Verdict::Duplicate(None));
-        assert!(matches!(s.judge("c", 0, Command::Forward), Verdict::Reject(_))); // late motion
+        assert!(matches!(
+            s.judge("c", 0, Command::Forward),
+            Verdict::Reject(_)
+        )); // late motion
         assert_eq!(s.judge("other", 2, Command::Arm), Verdict::Apply); // per client
     }
 

@@ -11,15 +11,10 @@ fn main() {
     facepilot_model::infer::set_threads(threads);
     let net = Gba::new(&GbaConfig::new(), &facepilot_model::infer::cpu()).expect("config");
     let engine = FrameEngine::new(&net).with_threads(threads);
-    let frame: Vec<f32> = (0..3 * 112 * 112)
-        .map(|i| ((i * 7919) % 255) as f32 / 128.0 - 1.0)
-        .collect();
+    let frame: Vec<f32> = (0..3 * 112 * 112).map(|i| ((i * 7919) % 255) as f32 / 128.0 - 1.0).collect();
     let t0 = std::time::Instant::now();
     for _ in 0..iters {
         std::hint::black_box(engine.frames(&frame, 1, 112));
     }
-    println!(
-        "{:.3} ms per frame",
-        t0.elapsed().as_secs_f64() * 1e3 / iters as f64
-    );
+    println!("{:.3} ms per frame", t0.elapsed().as_secs_f64() * 1e3 / iters as f64);
 }

@@ -18,9 +18,7 @@ pub struct SpatialAttention {
 impl SpatialAttention {
     /// PyTorch's default initialisation.
     pub fn new(channels: usize, device: &Device) -> Self {
-        Self {
-            conv: Conv2dConfig::new([channels, 1], [1, 1]).init(device),
-        }
+        Self { conv: Conv2dConfig::new([channels, 1], [1, 1]).init(device) }
     }
 
     /// The attention map.
@@ -37,10 +35,7 @@ impl SpatialAttention {
     /// - `fmap`: `[N, C, h, w]`, `attn`: `[N, 1, h, w]` → `[N, C]`
     pub fn pool(fmap: Tensor<4>, attn: Tensor<4>) -> Tensor<2> {
         let [n, c, h, w] = fmap.dims();
-        (fmap * attn)
-            .reshape([n, c, h * w])
-            .mean_dim(2)
-            .reshape([n, c])
+        (fmap * attn).reshape([n, c, h * w]).mean_dim(2).reshape([n, c])
     }
 }
 
@@ -65,24 +60,16 @@ pub struct TemporalAttention {
 impl TemporalAttention {
     /// PyTorch's default initialisation.
     pub fn new(in_dim: usize, attn_dim: usize, device: &Device) -> Self {
-        Self {
-            w: Linear::new(in_dim, attn_dim, true, device),
-            v: Linear::new(attn_dim, 1, false, device),
-        }
+        Self { w: Linear::new(in_dim, attn_dim, true, device), v: Linear::new(attn_dim, 1, false, device) }
     }
 
     /// # Shapes
     /// - `h`: `[B, T, D]` → context `[B, D]`, weights α `[B, T]`
     pub fn forward(&self, h: Tensor<3>) -> (Tensor<2>, Tensor<2>) {
         let [b, t, d] = h.dims();
-        let e = self
-            .v
-            .forward3(tanh(self.w.forward3(h.clone())))
-            .reshape([b, t]); // [B, T]
+        let e = self.v.forward3(tanh(self.w.forward3(h.clone()))).reshape([b, t]); // [B, T]
         let alpha = softmax(e, 1);
-        let context = (h * alpha.clone().unsqueeze_dim(2))
-            .sum_dim(1)
-            .reshape([b, d]); // [B, D]
+        let context = (h * alpha.clone().unsqueeze_dim(2)).sum_dim(1).reshape([b, d]); // [B, D]
         (context, alpha)
     }
 }

@@ -81,17 +81,10 @@ impl GbaConfig {
             }
         }
         if self.image_size < 32 {
-            return Err(format!(
-                "image_size {} must be at least 32 (GhostNet's stride)",
-                self.image_size
-            ));
+            return Err(format!("image_size {} must be at least 32 (GhostNet's stride)", self.image_size));
         }
         if !self.class_names.is_empty() && self.class_names.len() != self.num_classes {
-            return Err(format!(
-                "{} class names for {} classes",
-                self.class_names.len(),
-                self.num_classes
-            ));
+            return Err(format!("{} class names for {} classes", self.class_names.len(), self.num_classes));
         }
         Ok(())
     }
@@ -123,13 +116,7 @@ pub struct BlockSpec {
 }
 
 const fn b(kernel: usize, expansion: usize, out: usize, se_ratio: f64, stride: usize) -> BlockSpec {
-    BlockSpec {
-        kernel,
-        expansion,
-        out,
-        se_ratio,
-        stride,
-    }
+    BlockSpec { kernel, expansion, out, se_ratio, stride }
 }
 
 /// GhostNet v1's stages (timm `ghostnet.py` `cfgs`), `blocks.0` … `blocks.8`.
@@ -148,12 +135,7 @@ pub const GHOSTNET_STAGES: [&[BlockSpec]; 9] = [
         b(3, 672, 112, 0.25, 1),
     ],
     &[b(5, 672, 160, 0.25, 2)],
-    &[
-        b(5, 960, 160, 0.0, 1),
-        b(5, 960, 160, 0.25, 1),
-        b(5, 960, 160, 0.0, 1),
-        b(5, 960, 160, 0.25, 1),
-    ],
+    &[b(5, 960, 160, 0.0, 1), b(5, 960, 160, 0.25, 1), b(5, 960, 160, 0.0, 1), b(5, 960, 160, 0.25, 1)],
 ];
 
 /// Stem channels at a width.
@@ -168,9 +150,7 @@ pub fn feature_channels(width: f64) -> usize {
 
 /// The width whose stem has `stem` channels, among timm's supported widths.
 pub fn width_from_stem(stem: usize) -> Option<f64> {
-    [0.5, 1.0, 1.3, 0.75, 1.5, 2.0]
-        .into_iter()
-        .find(|&w| stem_channels(w) == stem)
+    [0.5, 1.0, 1.3, 0.75, 1.5, 2.0].into_iter().find(|&w| stem_channels(w) == stem)
 }
 
 #[cfg(test)]

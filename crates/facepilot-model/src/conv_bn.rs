@@ -44,26 +44,12 @@ pub struct ConvBnSpec {
 impl ConvBnSpec {
     /// A dense convolution.
     pub fn dense(c_in: usize, c_out: usize, kernel: usize, stride: usize, relu: bool) -> Self {
-        Self {
-            c_in,
-            c_out,
-            kernel,
-            stride,
-            groups: 1,
-            relu,
-        }
+        Self { c_in, c_out, kernel, stride, groups: 1, relu }
     }
 
     /// A depthwise convolution (one filter per channel; `c_out` a multiple of `c_in`).
     pub fn depthwise(c_in: usize, c_out: usize, kernel: usize, stride: usize, relu: bool) -> Self {
-        Self {
-            c_in,
-            c_out,
-            kernel,
-            stride,
-            groups: c_in,
-            relu,
-        }
+        Self { c_in, c_out, kernel, stride, groups: c_in, relu }
     }
 
     /// Builds it with PyTorch's default initialisation.
@@ -75,12 +61,7 @@ impl ConvBnSpec {
             .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
             .with_bias(false)
             .init(device);
-        ConvBn {
-            conv,
-            bn: Some(BatchNormConfig::new(self.c_out).init(device)),
-            relu: self.relu,
-            batches_tracked: 0,
-        }
+        ConvBn { conv, bn: Some(BatchNormConfig::new(self.c_out).init(device)), relu: self.relu, batches_tracked: 0 }
     }
 
     /// Multiply-adds for an `h × w` input; returns them with the output size.

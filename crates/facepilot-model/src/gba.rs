@@ -110,24 +110,12 @@ impl Gba {
         let lstm_out = self.lstm.forward(proj.clone()).output;
         let (context, alpha) = self.temporal_attn.forward(lstm_out.clone());
         let logits = self.fc.forward(context.clone());
-        GbaTrace {
-            fmap,
-            spatial_attn,
-            pooled,
-            proj,
-            lstm_out,
-            alpha,
-            context,
-            logits,
-        }
+        GbaTrace { fmap, spatial_attn, pooled, proj, lstm_out, alpha, context, logits }
     }
 
     /// The same network with every BatchNorm folded into its convolution (inference only).
     pub fn fold(self) -> Self {
-        Self {
-            backbone: self.backbone.fold(),
-            ..self
-        }
+        Self { backbone: self.backbone.fold(), ..self }
     }
 
     /// Loads weights (PyTorch names) from a safetensors file; the config comes from
@@ -135,8 +123,7 @@ impl Gba {
     pub fn load(weights: &Path, device: &Device) -> Result<(GbaConfig, Self)> {
         let file = TensorFile::read(weights)?;
         let config = match config_path(weights) {
-            Some(p) => GbaConfig::load(&p)
-                .map_err(|e| ModelError::Config(format!("{}: {e}", p.display())))?,
+            Some(p) => GbaConfig::load(&p).map_err(|e| ModelError::Config(format!("{}: {e}", p.display())))?,
             None => infer_config(&file)?,
         };
         let mut net = Self::new(&config, device)?;
@@ -149,17 +136,14 @@ impl Gba {
         let mut net = self.clone();
         collect(&mut net, "").write(weights)?;
         let cfg = weights.with_file_name("config.json");
-        config
-            .save(&cfg)
-            .map_err(|source| ModelError::Io { path: cfg, source })
+        config.save(&cfg).map_err(|source| ModelError::Io { path: cfg, source })
     }
 
     /// Initialises the backbone from a bare timm GhostNet file (e.g. `ghostnet_100.in1k`);
     /// timm's ImageNet head (`conv_head.*`, `classifier.*`) is ignored.
     pub fn load_backbone(&mut self, weights: &Path, device: &Device) -> Result<()> {
         let mut file = TensorFile::read(weights)?;
-        file.tensors
-            .retain(|k, _| !k.starts_with("conv_head.") && !k.starts_with("classifier."));
+        file.tensors.retain(|k, _| !k.starts_with("conv_head.") && !k.starts_with("classifier."));
         load_into(&mut self.backbone, "", file, device)
     }
 }
@@ -189,15 +173,11 @@ pub fn infer_config(file: &TensorFile) -> Result<GbaConfig> {
         match file.shape(name) {
             Some(s) if s.len() > axis => s[axis],
             Some(s) => {
-                problems.push(format!(
-                    "tensor `{name}` has shape {s:?}, too few dimensions"
-                ));
+                problems.push(format!("tensor `{name}` has shape {s:?}, too few dimensions"));
                 0
             }
             None => {
-                problems.push(format!(
-                    "missing tensor `{name}` (needed to infer the config)"
-                ));
+                problems.push(format!("missing tensor `{name}` (needed to infer the config)"));
                 0
             }
         }
@@ -211,7 +191,9 @@ pub fn infer_config(file: &TensorFile) -> Result<GbaConfig> {
         return Err(ModelError::Mismatch { problems });
     }
     let width = width_from_stem(stem).ok_or_else(|| ModelError::Mismatch {
-        problems: vec![format!("tensor `backbone.conv_stem.weight` has {stem} output channels: no GhostNet width gives that")],
+        problems: vec![format!(
+            "tensor `backbone.conv_stem.weight` has {stem} output channels: no GhostNet width gives that"
+        )],
     })?;
     Ok(GbaConfig::new()
         .with_width(width)

@@ -38,29 +38,18 @@ impl GhostModule {
         let x1 = self.primary.forward(x);
         let x2 = self.cheap.forward(x1.clone());
         let y = Tensor::cat(vec![x1, x2], 1); // [N, 2·init, H, W]
-        if y.dims()[1] == self.out_chs {
-            y
-        } else {
-            y.narrow(1, 0, self.out_chs)
-        }
+        if y.dims()[1] == self.out_chs { y } else { y.narrow(1, 0, self.out_chs) }
     }
 
     /// Folds both BatchNorms.
     pub fn fold(self) -> Self {
-        Self {
-            primary: self.primary.fold(),
-            cheap: self.cheap.fold(),
-            out_chs: self.out_chs,
-        }
+        Self { primary: self.primary.fold(), cheap: self.cheap.fold(), out_chs: self.out_chs }
     }
 
     /// The two convolutions' shapes.
     pub fn specs(in_chs: usize, out_chs: usize, relu: bool) -> [ConvBnSpec; 2] {
         let init = out_chs.div_ceil(2);
-        [
-            ConvBnSpec::dense(in_chs, init, 1, 1, relu),
-            ConvBnSpec::depthwise(init, init, 3, 1, relu),
-        ]
+        [ConvBnSpec::dense(in_chs, init, 1, 1, relu), ConvBnSpec::depthwise(init, init, 3, 1, relu)]
     }
 }
 
@@ -99,11 +88,7 @@ impl SqueezeExcite {
     /// - `x`: `[N, C, H, W]` → same, scaled per channel
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let [n, c, h, w] = x.dims();
-        let pooled = x
-            .clone()
-            .reshape([n, c, h * w])
-            .mean_dim(2)
-            .reshape([n, c, 1, 1]);
+        let pooled = x.clone().reshape([n, c, h * w]).mean_dim(2).reshape([n, c, 1, 1]);
         let s = relu(self.reduce.forward(pooled));
         let gate = relu6(self.expand.forward(s).add_scalar(3.0)).div_scalar(6.0); // [N, C, 1, 1]
         x * gate
@@ -174,27 +159,14 @@ impl BottleneckDims {
     }
 
     fn conv_dw(&self) -> Option<ConvBnSpec> {
-        (self.spec.stride > 1).then(|| {
-            ConvBnSpec::depthwise(
-                self.mid_chs,
-                self.mid_chs,
-                self.spec.kernel,
-                self.spec.stride,
-                false,
-            )
-        })
+        (self.spec.stride > 1)
+            .then(|| ConvBnSpec::depthwise(self.mid_chs, self.mid_chs, self.spec.kernel, self.spec.stride, false))
     }
 
     fn shortcut(&self) -> Option<[ConvBnSpec; 2]> {
         (self.in_chs != self.out_chs || self.spec.stride != 1).then(|| {
             [
-                ConvBnSpec::depthwise(
-                    self.in_chs,
-                    self.in_chs,
-                    self.spec.kernel,
-                    self.spec.stride,
-                    false,
-                ),
+                ConvBnSpec::depthwise(self.in_chs, self.in_chs, self.spec.kernel, self.spec.stride, false),
                 ConvBnSpec::dense(self.in_chs, self.out_chs, 1, 1, false),
             ]
         })
@@ -233,13 +205,9 @@ impl GhostBottleneck {
         Self {
             ghost1: GhostModule::new(d.in_chs, d.mid_chs, true, device),
             conv_dw: d.conv_dw().map(|s| s.init(device)),
-            se: (d.spec.se_ratio > 0.0)
-                .then(|| SqueezeExcite::new(d.mid_chs, d.spec.se_ratio, device)),
+            se: (d.spec.se_ratio > 0.0).then(|| SqueezeExcite::new(d.mid_chs, d.spec.se_ratio, device)),
             ghost2: GhostModule::new(d.mid_chs, d.out_chs, false, device),
-            shortcut: d.shortcut().map(|[dw, pw]| Shortcut {
-                dw: dw.init(device),
-                pw: pw.init(device),
-            }),
+            shortcut: d.shortcut().map(|[dw, pw]| Shortcut { dw: dw.init(device), pw: pw.init(device) }),
         }
     }
 
@@ -267,10 +235,7 @@ impl GhostBottleneck {
             conv_dw: self.conv_dw.map(ConvBn::fold),
             se: self.se,
             ghost2: self.ghost2.fold(),
-            shortcut: self.shortcut.map(|s| Shortcut {
-                dw: s.dw.fold(),
-                pw: s.pw.fold(),
-            }),
+            shortcut: self.shortcut.map(|s| Shortcut { dw: s.dw.fold(), pw: s.pw.fold() }),
         }
     }
 }

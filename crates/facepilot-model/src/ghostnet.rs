@@ -76,11 +76,7 @@ impl GhostNet {
         let d = GhostNetDims::new(width);
         Self {
             stem: d.stem.init(device),
-            stages: d
-                .stages
-                .iter()
-                .map(|s| s.iter().map(|&b| GhostBottleneck::new(b, device)).collect())
-                .collect(),
+            stages: d.stages.iter().map(|s| s.iter().map(|&b| GhostBottleneck::new(b, device)).collect()).collect(),
             head: d.head.init(device),
         }
     }
@@ -103,11 +99,7 @@ impl GhostNet {
     pub fn fold(self) -> Self {
         Self {
             stem: self.stem.fold(),
-            stages: self
-                .stages
-                .into_iter()
-                .map(|s| s.into_iter().map(GhostBottleneck::fold).collect())
-                .collect(),
+            stages: self.stages.into_iter().map(|s| s.into_iter().map(GhostBottleneck::fold).collect()).collect(),
             head: self.head.fold(),
         }
     }
@@ -116,8 +108,7 @@ impl GhostNet {
 impl Named for GhostNet {
     /// timm names: `conv_stem`, `bn1`, `blocks.{i}.{j}.…`, `blocks.9.0.conv`/`bn1`.
     fn walk<V: TensorIo>(&mut self, prefix: &str, io: &mut V) {
-        self.stem
-            .walk_as(&join(prefix, "conv_stem"), &join(prefix, "bn1"), io);
+        self.stem.walk_as(&join(prefix, "conv_stem"), &join(prefix, "bn1"), io);
         let blocks = join(prefix, "blocks");
         for (i, stage) in self.stages.iter_mut().enumerate() {
             for (j, block) in stage.iter_mut().enumerate() {
@@ -125,7 +116,6 @@ impl Named for GhostNet {
             }
         }
         let head = format!("{blocks}.{}.0", self.stages.len());
-        self.head
-            .walk_as(&join(&head, "conv"), &join(&head, "bn1"), io);
+        self.head.walk_as(&join(&head, "conv"), &join(&head, "bn1"), io);
     }
 }

@@ -14,10 +14,7 @@ pub fn cpu() -> Device {
 /// Caps the compute threads (rayon's global pool); call once, before any tensor work.
 /// Returns false when the pool was already built.
 pub fn set_threads(threads: usize) -> bool {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.max(1))
-        .build_global()
-        .is_ok()
+    rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build_global().is_ok()
 }
 
 /// A `[B, T, 3, S, S]` clip tensor from values, checking the shape.
@@ -25,30 +22,18 @@ pub fn clip_tensor(values: Vec<f32>, shape: &[usize], device: &Device) -> Result
     let [b, t, c, h, w] = <[usize; 5]>::try_from(shape)
         .map_err(|_| ModelError::Shape(format!("a clip must be (B, T, 3, S, S), got {shape:?}")))?;
     if c != 3 || h != w || h < 32 || b == 0 || t == 0 {
-        return Err(ModelError::Shape(format!(
-            "a clip must be (B, T, 3, S, S) with S ≥ 32, got {shape:?}"
-        )));
+        return Err(ModelError::Shape(format!("a clip must be (B, T, 3, S, S) with S ≥ 32, got {shape:?}")));
     }
     if values.len() != b * t * c * h * w {
-        return Err(ModelError::Shape(format!(
-            "{} values for shape {shape:?}",
-            values.len()
-        )));
+        return Err(ModelError::Shape(format!("{} values for shape {shape:?}", values.len())));
     }
-    Ok(Tensor::from_data(
-        TensorData::new(values, [b, t, c, h, w]),
-        device,
-    ))
+    Ok(Tensor::from_data(TensorData::new(values, [b, t, c, h, w]), device))
 }
 
 /// Rows of a 2-D tensor.
 pub fn rows(t: Tensor<2>) -> Vec<Vec<f32>> {
     let [_, k] = t.dims();
-    let v: Vec<f32> = t
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec()
-        .unwrap_or_default();
+    let v: Vec<f32> = t.into_data().convert::<f32>().try_into_vec().unwrap_or_default();
     v.chunks(k.max(1)).map(|c| c.to_vec()).collect()
 }
 
@@ -61,12 +46,7 @@ pub fn softmax_row(logits: &[f32]) -> Vec<f32> {
 }
 
 /// Logits of clips given as `(values, shape)`, on a folded copy of `net`.
-pub fn predict(
-    net: &Gba,
-    values: Vec<f32>,
-    shape: &[usize],
-    device: &Device,
-) -> Result<Vec<Vec<f32>>> {
+pub fn predict(net: &Gba, values: Vec<f32>, shape: &[usize], device: &Device) -> Result<Vec<Vec<f32>>> {
     let clip = clip_tensor(values, shape, device)?;
     Ok(rows(net.forward(clip)))
 }

@@ -19,14 +19,8 @@ impl Linear {
     /// A layer `d_in → d_out`; U(±1/√d_in) as `nn.Linear`.
     pub fn new(d_in: usize, d_out: usize, bias: bool, device: &Device) -> Self {
         let bound = 1.0 / (d_in as f64).sqrt();
-        let init = Initializer::Uniform {
-            min: -bound,
-            max: bound,
-        };
-        Self {
-            weight: init.init([d_out, d_in], device),
-            bias: bias.then(|| init.init([d_out], device)),
-        }
+        let init = Initializer::Uniform { min: -bound, max: bound };
+        Self { weight: init.init([d_out, d_in], device), bias: bias.then(|| init.init([d_out], device)) }
     }
 
     /// Input and output sizes.

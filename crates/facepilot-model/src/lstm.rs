@@ -34,10 +34,7 @@ pub struct LstmOutput {
 impl LstmDirection {
     fn new(input: usize, hidden: usize, device: &Device) -> Self {
         let bound = 1.0 / (hidden as f64).sqrt();
-        let init = Initializer::Uniform {
-            min: -bound,
-            max: bound,
-        };
+        let init = Initializer::Uniform { min: -bound, max: bound };
         Self {
             weight_ih: init.init([4 * hidden, input], device),
             weight_hh: init.init([4 * hidden, hidden], device),
@@ -55,11 +52,7 @@ impl LstmDirection {
         let device = x.device();
         // Input projection of every step at once; only the recurrent part is sequential.
         let bias = (self.bias_ih.val() + self.bias_hh.val()).unsqueeze_dim(0);
-        let xw = (x
-            .reshape([b * t, i])
-            .matmul(self.weight_ih.val().transpose())
-            + bias)
-            .reshape([b, t, h4]);
+        let xw = (x.reshape([b * t, i]).matmul(self.weight_ih.val().transpose()) + bias).reshape([b, t, h4]);
         let w_hh_t = self.weight_hh.val().transpose(); // [H, 4H]
         let mut h = Tensor::<2>::zeros([b, hidden], &device);
         let mut c = Tensor::<2>::zeros([b, hidden], &device);
@@ -129,17 +122,10 @@ impl BiLstm {
 
 impl Named for BiLstm {
     fn walk<V: TensorIo>(&mut self, prefix: &str, io: &mut V) {
-        for (dir, suffix) in [
-            (&mut self.forward_dir, ""),
-            (&mut self.backward_dir, "_reverse"),
-        ] {
+        for (dir, suffix) in [(&mut self.forward_dir, ""), (&mut self.backward_dir, "_reverse")] {
             let name = |n: &str| {
                 let key = format!("{n}_l0{suffix}");
-                if prefix.is_empty() {
-                    key
-                } else {
-                    format!("{prefix}.{key}")
-                }
+                if prefix.is_empty() { key } else { format!("{prefix}.{key}") }
             };
             io.param(&name("weight_ih"), &mut dir.weight_ih);
             io.param(&name("weight_hh"), &mut dir.weight_hh);

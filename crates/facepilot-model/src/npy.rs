@@ -16,14 +16,8 @@ pub struct NpyArray {
 impl NpyArray {
     /// Reads a `.npy` file (version 1–3, dtype `<f4`, C order).
     pub fn read(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&bytes).map_err(|message| ModelError::Npy {
-            path: path.to_path_buf(),
-            message,
-        })
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io { path: path.to_path_buf(), source })?;
+        Self::parse(&bytes).map_err(|message| ModelError::Npy { path: path.to_path_buf(), message })
     }
 
     /// Parses `.npy` bytes.
@@ -33,64 +27,39 @@ impl NpyArray {
         }
         let (header_len, start) = match bytes[6] {
             1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-            2 | 3 if bytes.len() >= 12 => (
-                u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-                12,
-            ),
+            2 | 3 if bytes.len() >= 12 => (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12),
             v => return Err(format!("unsupported .npy version {v}")),
         };
-        let header = bytes
-            .get(start..start + header_len)
-            .ok_or("truncated .npy header")?;
+        let header = bytes.get(start..start + header_len).ok_or("truncated .npy header")?;
         let header = std::str::from_utf8(header).map_err(|_| "header is not text")?;
         let descr = field(header, "descr").ok_or("header has no descr")?;
         if !descr.contains("<f4") {
-            return Err(format!(
-                "dtype {descr} is not little-endian float32 ('<f4')"
-            ));
+            return Err(format!("dtype {descr} is not little-endian float32 ('<f4')"));
         }
         if field(header, "fortran_order").is_some_and(|f| f.starts_with("True")) {
             return Err("Fortran-order arrays are not supported".into());
         }
         let shape_txt = field(header, "shape").ok_or("header has no shape")?;
-        let inner = shape_txt
-            .trim()
-            .strip_prefix('(')
-            .and_then(|s| s.split(')').next())
-            .ok_or("malformed shape")?;
+        let inner = shape_txt.trim().strip_prefix('(').and_then(|s| s.split(')').next()).ok_or("malformed shape")?;
         let shape: Vec<usize> = inner
             .split(',')
             .map(str::trim)
             .filter(|s| !s.is_empty())
-            .map(|s| {
-                s.parse::<usize>()
-                    .map_err(|_| format!("bad dimension '{s}'"))
-            })
+            .map(|s| s.parse::<usize>().map_err(|_| format!("bad dimension '{s}'")))
             .collect::<std::result::Result<_, _>>()?;
         let n: usize = shape.iter().product();
         let data = &bytes[start + header_len..];
         if data.len() != n * 4 {
-            return Err(format!(
-                "shape {shape:?} needs {} bytes of data, the file has {}",
-                n * 4,
-                data.len()
-            ));
+            return Err(format!("shape {shape:?} needs {} bytes of data, the file has {}", n * 4, data.len()));
         }
-        let values = data
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
+        let values = data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
         Ok(Self { shape, values })
     }
 
     /// Serialises as a version-1 `.npy`.
     pub fn to_bytes(&self) -> Vec<u8> {
         let dims: Vec<String> = self.shape.iter().map(|d| d.to_string()).collect();
-        let shape = if dims.len() == 1 {
-            format!("({},)", dims[0])
-        } else {
-            format!("({})", dims.join(", "))
-        };
+        let shape = if dims.len() == 1 { format!("({},)", dims[0]) } else { format!("({})", dims.join(", ")) };
         let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
         let total = 10 + header.len() + 1;
         header.push_str(&" ".repeat((64 - total % 64) % 64));
@@ -106,10 +75,7 @@ impl NpyArray {
 
     /// Writes a `.npy` file.
     pub fn write(&self, path: &Path) -> Result<()> {
-        std::fs::write(path, self.to_bytes()).map_err(|source| ModelError::Io {
-            path: path.to_path_buf(),
-            source,
-        })
+        std::fs::write(path, self.to_bytes()).map_err(|source| ModelError::Io { path: path.to_path_buf(), source })
     }
 }
 
@@ -125,19 +91,13 @@ mod tests {
 
     #[test]
     fn round_trip() {
-        let a = NpyArray {
-            shape: vec![2, 3],
-            values: (0..6).map(|v| v as f32).collect(),
-        };
+        let a = NpyArray { shape: vec![2, 3], values: (0..6).map(|v| v as f32).collect() };
         assert_eq!(NpyArray::parse(&a.to_bytes()).unwrap(), a);
     }
 
     #[test]
     fn truncated_data_is_an_error() {
-        let a = NpyArray {
-            shape: vec![4],
-            values: vec![1.0; 4],
-        };
+        let a = NpyArray { shape: vec![4], values: vec![1.0; 4] };
         let b = a.to_bytes();
         let err = NpyArray::parse(&b[..b.len() - 3]).unwrap_err();
         assert!(err.contains("needs 16 bytes"), "{err}");

@@ -30,11 +30,7 @@ pub trait TensorIo {
 
 /// Joins a prefix and a name with a dot.
 pub fn join(prefix: &str, name: &str) -> String {
-    if prefix.is_empty() {
-        name.to_string()
-    } else {
-        format!("{prefix}.{name}")
-    }
+    if prefix.is_empty() { name.to_string() } else { format!("{prefix}.{name}") }
 }
 
 /// A tensor read from a file: shape and values as f32 (or the int64 counter).
@@ -66,14 +62,8 @@ pub struct TensorFile {
 impl TensorFile {
     /// Reads a safetensors file.
     pub fn read(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&bytes).map_err(|message| ModelError::Safetensors {
-            path: path.to_path_buf(),
-            message,
-        })
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io { path: path.to_path_buf(), source })?;
+        Self::parse(&bytes).map_err(|message| ModelError::Safetensors { path: path.to_path_buf(), message })
     }
 
     /// Parses safetensors bytes.
@@ -84,23 +74,14 @@ impl TensorFile {
             let shape = view.shape().to_vec();
             let data = view.data();
             let stored = match view.dtype() {
-                Dtype::F32 => StoredTensor::Float {
-                    shape,
-                    values: le_chunks(data, f32::from_le_bytes),
-                },
+                Dtype::F32 => StoredTensor::Float { shape, values: le_chunks(data, f32::from_le_bytes) },
                 Dtype::F64 => StoredTensor::Float {
                     shape,
-                    values: le_chunks(data, f64::from_le_bytes)
-                        .into_iter()
-                        .map(|v| v as f32)
-                        .collect(),
+                    values: le_chunks(data, f64::from_le_bytes).into_iter().map(|v| v as f32).collect(),
                 },
                 Dtype::F16 => StoredTensor::Float {
                     shape,
-                    values: le_chunks(data, u16::from_le_bytes)
-                        .into_iter()
-                        .map(f16_to_f32)
-                        .collect(),
+                    values: le_chunks(data, u16::from_le_bytes).into_iter().map(f16_to_f32).collect(),
                 },
                 Dtype::BF16 => StoredTensor::Float {
                     shape,
@@ -109,10 +90,7 @@ impl TensorFile {
                         .map(|b| f32::from_bits((b as u32) << 16))
                         .collect(),
                 },
-                Dtype::I64 => StoredTensor::Int {
-                    shape,
-                    values: le_chunks(data, i64::from_le_bytes),
-                },
+                Dtype::I64 => StoredTensor::Int { shape, values: le_chunks(data, i64::from_le_bytes) },
                 other => return Err(format!("tensor {name}: unsupported dtype {other:?}")),
             };
             tensors.insert(name, stored);
@@ -152,14 +130,8 @@ impl TensorFile {
 
     /// Writes a safetensors file.
     pub fn write(&self, path: &Path) -> Result<()> {
-        let bytes = self.to_bytes().map_err(|message| ModelError::Safetensors {
-            path: path.to_path_buf(),
-            message,
-        })?;
-        std::fs::write(path, bytes).map_err(|source| ModelError::Io {
-            path: path.to_path_buf(),
-            source,
-        })
+        let bytes = self.to_bytes().map_err(|message| ModelError::Safetensors { path: path.to_path_buf(), message })?;
+        std::fs::write(path, bytes).map_err(|source| ModelError::Io { path: path.to_path_buf(), source })
     }
 
     /// The shape of a tensor, if present.
@@ -172,11 +144,8 @@ impl TensorFile {
     /// A copy of this file with every name starting with `prefix.` stripped of it; others dropped.
     pub fn strip_prefix(&self, prefix: &str) -> Self {
         let p = format!("{prefix}.");
-        let tensors = self
-            .tensors
-            .iter()
-            .filter_map(|(k, v)| k.strip_prefix(&p).map(|s| (s.to_string(), v.clone())))
-            .collect();
+        let tensors =
+            self.tensors.iter().filter_map(|(k, v)| k.strip_prefix(&p).map(|s| (s.to_string(), v.clone()))).collect();
         Self { tensors }
     }
 }
@@ -223,54 +192,33 @@ pub struct Loader {
 impl Loader {
     /// A loader that takes tensors out of `file` onto `device`.
     pub fn new(file: TensorFile, device: &Device) -> Self {
-        Self {
-            file,
-            device: device.clone(),
-            problems: Vec::new(),
-        }
+        Self { file, device: device.clone(), problems: Vec::new() }
     }
 
     /// Ends the load: an error naming every missing, extra or mis-shaped tensor, if any.
     pub fn finish(mut self) -> Result<()> {
         for name in self.file.tensors.keys() {
-            self.problems.push(format!(
-                "unexpected tensor `{name}` (the network has no such parameter)"
-            ));
+            self.problems.push(format!("unexpected tensor `{name}` (the network has no such parameter)"));
         }
-        if self.problems.is_empty() {
-            Ok(())
-        } else {
-            Err(ModelError::Mismatch {
-                problems: self.problems,
-            })
-        }
+        if self.problems.is_empty() { Ok(()) } else { Err(ModelError::Mismatch { problems: self.problems }) }
     }
 
     fn take_float(&mut self, name: &str, expected: &[usize]) -> Option<(Vec<usize>, Vec<f32>)> {
         match self.file.tensors.remove(name) {
             None => {
-                self.problems.push(format!(
-                    "missing tensor `{name}` (expected shape {expected:?})"
-                ));
+                self.problems.push(format!("missing tensor `{name}` (expected shape {expected:?})"));
                 None
             }
             Some(StoredTensor::Int { shape, .. }) => {
-                self.problems.push(format!(
-                    "tensor `{name}` is int64 {shape:?}, expected float {expected:?}"
-                ));
+                self.problems.push(format!("tensor `{name}` is int64 {shape:?}, expected float {expected:?}"));
                 None
             }
             Some(StoredTensor::Float { shape, values }) => {
                 if shape != expected {
-                    self.problems.push(format!(
-                        "tensor `{name}` has shape {shape:?}, expected {expected:?}"
-                    ));
+                    self.problems.push(format!("tensor `{name}` has shape {shape:?}, expected {expected:?}"));
                     None
                 } else if values.len() != shape.iter().product::<usize>() {
-                    self.problems.push(format!(
-                        "tensor `{name}` holds {} values for shape {shape:?}",
-                        values.len()
-                    ));
+                    self.problems.push(format!("tensor `{name}` holds {} values for shape {shape:?}", values.len()));
                     None
                 } else {
                     Some((shape, values))
@@ -292,10 +240,7 @@ impl TensorIo for Loader {
     fn running(&mut self, name: &str, state: &mut RunningState<Tensor<1>>) {
         let expected = state.value_sync().dims().to_vec();
         if let Some((shape, values)) = self.take_float(name, &expected) {
-            *state = RunningState::new(Tensor::<1>::from_data(
-                TensorData::new(values, shape),
-                &self.device,
-            ));
+            *state = RunningState::new(Tensor::<1>::from_data(TensorData::new(values, shape), &self.device));
         }
     }
 
@@ -303,12 +248,8 @@ impl TensorIo for Loader {
         // Optional: bare state dicts saved without BN counters load too.
         match self.file.tensors.remove(name) {
             Some(StoredTensor::Int { values, .. }) if values.len() == 1 => *value = values[0],
-            Some(StoredTensor::Float { values, .. }) if values.len() == 1 => {
-                *value = values[0] as i64
-            }
-            Some(_) => self
-                .problems
-                .push(format!("tensor `{name}` should be a scalar counter")),
+            Some(StoredTensor::Float { values, .. }) if values.len() == 1 => *value = values[0] as i64,
+            Some(_) => self.problems.push(format!("tensor `{name}` should be a scalar counter")),
             None => {}
         }
     }
@@ -323,45 +264,26 @@ pub struct Saver {
 
 fn float_tensor<const D: usize>(t: Tensor<D>) -> StoredTensor {
     let shape = t.dims().to_vec();
-    let values = t
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .unwrap_or_default();
+    let values = t.into_data().convert::<f32>().try_into_vec::<f32>().unwrap_or_default();
     StoredTensor::Float { shape, values }
 }
 
 impl TensorIo for Saver {
     fn param<const D: usize>(&mut self, name: &str, param: &mut Param<Tensor<D>>) {
-        self.file
-            .tensors
-            .insert(name.to_string(), float_tensor(param.val()));
+        self.file.tensors.insert(name.to_string(), float_tensor(param.val()));
     }
 
     fn running(&mut self, name: &str, state: &mut RunningState<Tensor<1>>) {
-        self.file
-            .tensors
-            .insert(name.to_string(), float_tensor(state.value_sync()));
+        self.file.tensors.insert(name.to_string(), float_tensor(state.value_sync()));
     }
 
     fn counter(&mut self, name: &str, value: &mut i64) {
-        self.file.tensors.insert(
-            name.to_string(),
-            StoredTensor::Int {
-                shape: vec![],
-                values: vec![*value],
-            },
-        );
+        self.file.tensors.insert(name.to_string(), StoredTensor::Int { shape: vec![], values: vec![*value] });
     }
 }
 
 /// Loads `file` into `module` (PyTorch names under `prefix`); every mismatch is one error.
-pub fn load_into<M: Named>(
-    module: &mut M,
-    prefix: &str,
-    file: TensorFile,
-    device: &Device,
-) -> Result<()> {
+pub fn load_into<M: Named>(module: &mut M, prefix: &str, file: TensorFile, device: &Device) -> Result<()> {
     let mut loader = Loader::new(file, device);
     module.walk(prefix, &mut loader);
     loader.finish()

@@ -19,11 +19,7 @@ fn golden(name: &str) -> PathBuf {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared"));
     let p = shared.join("golden").join(name);
-    assert!(
-        p.is_file(),
-        "golden file {} is missing: these tests need ../shared/golden",
-        p.display()
-    );
+    assert!(p.is_file(), "golden file {} is missing: these tests need ../shared/golden", p.display());
     p
 }
 
@@ -46,12 +42,7 @@ fn assert_close<const D: usize>(what: &str, got: Tensor<D>, name: &str) {
         .map(|(a, b)| (a - b).abs())
         .enumerate()
         .fold((0, 0.0f32), |m, (i, d)| if d > m.1 { (i, d) } else { m });
-    assert!(
-        diff <= TOL,
-        "{what}: max |diff| {diff:e} at {i} (got {}, want {})",
-        got[i],
-        want.values[i]
-    );
+    assert!(diff <= TOL, "{what}: max |diff| {diff:e} at {i} (got {}, want {})", got[i], want.values[i]);
 }
 
 #[test]
@@ -63,11 +54,7 @@ fn whole_network_and_every_intermediate_match() {
     let clip = tensor::<5>(&npy("gba_input.npy"), &device);
     let trace = net.forward_trace(clip.clone());
     assert_close("fmap", trace.fmap, "gba_dbg_fmap.npy");
-    assert_close(
-        "spatial attention",
-        trace.spatial_attn,
-        "gba_dbg_spatial_attn.npy",
-    );
+    assert_close("spatial attention", trace.spatial_attn, "gba_dbg_spatial_attn.npy");
     assert_close("pooled", trace.pooled, "gba_dbg_pooled.npy");
     assert_close("projection", trace.proj, "gba_dbg_proj.npy");
     assert_close("lstm output", trace.lstm_out, "gba_dbg_lstm_out.npy");
@@ -76,38 +63,21 @@ fn whole_network_and_every_intermediate_match() {
     assert_close("logits", trace.logits, "gba_logits.npy");
     // The composed entry points give the same logits, and so does the BN-folded network.
     assert_close("forward()", net.forward(clip.clone()), "gba_logits.npy");
-    assert_close(
-        "folded forward()",
-        net.clone().fold().forward(clip.clone()),
-        "gba_logits.npy",
-    );
+    assert_close("folded forward()", net.clone().fold().forward(clip.clone()), "gba_logits.npy");
     // The inference engine reproduces the feature map and the logits.
     let fast = FastGba::new(&net);
     let [b, t, c, h, w] = clip.dims();
-    let frames: Vec<f32> = clip
-        .clone()
-        .reshape([b * t, c, h, w])
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec()
-        .unwrap();
+    let frames: Vec<f32> = clip.clone().reshape([b * t, c, h, w]).into_data().convert::<f32>().try_into_vec().unwrap();
     let mut fmaps = Vec::new();
     for f in frames.chunks_exact(c * h * w) {
         fmaps.extend(fast.engine.feature_map(f, h).0);
     }
     let fmap = Tensor::<4>::from_data(TensorData::new(fmaps, [8, 960, 4, 4]), &device);
     assert_close("engine fmap", fmap, "gba_dbg_fmap.npy");
-    assert_close(
-        "engine forward()",
-        fast.forward(clip.clone()),
-        "gba_logits.npy",
-    );
+    assert_close("engine forward()", fast.forward(clip.clone()), "gba_logits.npy");
     let one = clip.narrow(1, 0, 1).reshape([1, c, h, w]);
     let single = fast.engine.frame_features(one.clone());
-    let diff: f32 = (single - net.frame_features(one))
-        .abs()
-        .max()
-        .into_scalar::<f32>();
+    let diff: f32 = (single - net.frame_features(one)).abs().max().into_scalar::<f32>();
     assert!(diff < TOL, "single-frame engine features differ by {diff}");
 }
 
@@ -119,11 +89,7 @@ fn bare_backbone_matches() {
     load_into(&mut bb, "", file, &device).unwrap();
     let x = tensor::<4>(&npy("backbone_input.npy"), &device);
     assert_close("backbone fmap", bb.forward(x.clone()), "backbone_fmap.npy");
-    assert_close(
-        "folded backbone fmap",
-        bb.fold().forward(x),
-        "backbone_fmap.npy",
-    );
+    assert_close("folded backbone fmap", bb.fold().forward(x), "backbone_fmap.npy");
 }
 
 #[test]
@@ -133,15 +99,8 @@ fn bare_bilstm_matches_batch_1_and_2() {
     let file = TensorFile::read(&golden("lstm_16_8_bidir.safetensors")).unwrap();
     load_into(&mut lstm, "", file, &device).unwrap();
     for suffix in ["", "_b2"] {
-        let out = lstm.forward(tensor::<3>(
-            &npy(&format!("lstm_input{suffix}.npy")),
-            &device,
-        ));
-        assert_close(
-            "lstm output",
-            out.output,
-            &format!("lstm_output{suffix}.npy"),
-        );
+        let out = lstm.forward(tensor::<3>(&npy(&format!("lstm_input{suffix}.npy")), &device));
+        assert_close("lstm output", out.output, &format!("lstm_output{suffix}.npy"));
         assert_close("lstm h_n", out.h_n, &format!("lstm_h_n{suffix}.npy"));
         assert_close("lstm c_n", out.c_n, &format!("lstm_c_n{suffix}.npy"));
     }
@@ -158,16 +117,9 @@ fn save_then_load_is_exact() {
     // Same names, shapes and values as the PyTorch file, BN counters included.
     let a = TensorFile::read(&src).unwrap();
     let b = TensorFile::read(&out).unwrap();
-    assert_eq!(
-        a.tensors.keys().collect::<Vec<_>>(),
-        b.tensors.keys().collect::<Vec<_>>()
-    );
+    assert_eq!(a.tensors.keys().collect::<Vec<_>>(), b.tensors.keys().collect::<Vec<_>>());
     for (k, va) in &a.tensors {
-        assert_eq!(
-            format!("{va:?}"),
-            format!("{:?}", b.tensors[k]),
-            "tensor {k}"
-        );
+        assert_eq!(format!("{va:?}"), format!("{:?}", b.tensors[k]), "tensor {k}");
     }
     let (config2, _) = Gba::load(&out, &device).unwrap();
     assert_eq!(config, config2);
@@ -176,12 +128,7 @@ fn save_then_load_is_exact() {
 #[test]
 fn config_is_inferred_for_other_widths_and_sizes() {
     let device = Device::flex();
-    let cfg = GbaConfig::new()
-        .with_width(0.5)
-        .with_num_classes(7)
-        .with_proj_dim(64)
-        .with_hidden(32)
-        .with_attn_dim(16);
+    let cfg = GbaConfig::new().with_width(0.5).with_num_classes(7).with_proj_dim(64).with_hidden(32).with_attn_dim(16);
     let net = Gba::new(&cfg, &device).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("w.safetensors");

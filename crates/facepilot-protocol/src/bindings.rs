@@ -73,13 +73,7 @@ pub struct EventSettings {
 
 impl Default for EventSettings {
     fn default() -> Self {
-        Self {
-            threshold: 0.7,
-            votes: 3,
-            window: 5,
-            cooldown_ms: 400,
-            face_lost_ms: 300,
-        }
+        Self { threshold: 0.7, votes: 3, window: 5, cooldown_ms: 400, face_lost_ms: 300 }
     }
 }
 
@@ -112,10 +106,7 @@ fn default_name() -> String {
 }
 
 fn default_classes() -> Vec<String> {
-    DEFAULT_BINDINGS
-        .iter()
-        .map(|(g, _)| g.to_string())
-        .collect()
+    DEFAULT_BINDINGS.iter().map(|(g, _)| g.to_string()).collect()
 }
 
 /// A profile that cannot be used, naming what is wrong.
@@ -152,16 +143,10 @@ impl Default for Profile {
         Self {
             name: default_name(),
             classes: default_classes(),
-            bindings: DEFAULT_BINDINGS
-                .iter()
-                .filter_map(|(g, c)| c.map(|c| (g.to_string(), c)))
-                .collect(),
+            bindings: DEFAULT_BINDINGS.iter().filter_map(|(g, c)| c.map(|c| (g.to_string(), c))).collect(),
             events: EventSettings::default(),
             thresholds: BTreeMap::new(),
-            triggers: BTreeMap::from([
-                ("smile".to_string(), Trigger::Tap),
-                ("frown".to_string(), Trigger::Tap),
-            ]),
+            triggers: BTreeMap::from([("smile".to_string(), Trigger::Tap), ("frown".to_string(), Trigger::Tap)]),
         }
     }
 }
@@ -170,10 +155,7 @@ impl Profile {
     /// Reads and checks a TOML profile.
     pub fn load(path: &Path) -> Result<Self, ProfileError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Io {
-            path: p.clone(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Io { path: p.clone(), source })?;
         Self::parse(&text, &p)
     }
 
@@ -186,10 +168,7 @@ impl Profile {
                 "unknown command (or value); expected one of FWD BWD IS LT RT ARM DIS PCK DRP RC STOP:",
             ),
         })?;
-        profile.check().map_err(|message| ProfileError::Invalid {
-            path: origin.to_string(),
-            message,
-        })?;
+        profile.check().map_err(|message| ProfileError::Invalid { path: origin.to_string(), message })?;
         Ok(profile)
     }
 
@@ -208,35 +187,23 @@ impl Profile {
             ("triggers", self.triggers.keys().collect()),
         ] {
             if let Some(g) = keys.into_iter().find(|g| !known(g)) {
-                return Err(format!(
-                    "[{table}] names unknown gesture `{g}` (classes: {names})"
-                ));
+                return Err(format!("[{table}] names unknown gesture `{g}` (classes: {names})"));
             }
         }
         if self.bindings.contains_key("neutral") {
-            return Err(
-                "[bindings] binds `neutral`: neutral behaviour must never send a command".into(),
-            );
+            return Err("[bindings] binds `neutral`: neutral behaviour must never send a command".into());
         }
         for (g, &t) in &self.thresholds {
             if !(0.0..=1.0).contains(&t) {
-                return Err(format!(
-                    "[thresholds] {g} = {t} is not a probability in [0, 1]"
-                ));
+                return Err(format!("[thresholds] {g} = {t} is not a probability in [0, 1]"));
             }
         }
         let e = &self.events;
         if !(0.0..=1.0).contains(&e.threshold) {
-            return Err(format!(
-                "[events] threshold = {} is not a probability in [0, 1]",
-                e.threshold
-            ));
+            return Err(format!("[events] threshold = {} is not a probability in [0, 1]", e.threshold));
         }
         if e.window == 0 || e.votes == 0 || e.votes > e.window {
-            return Err(format!(
-                "[events] votes = {} must be between 1 and window = {}",
-                e.votes, e.window
-            ));
+            return Err(format!("[events] votes = {} must be between 1 and window = {}", e.votes, e.window));
         }
         Ok(())
     }
@@ -248,10 +215,7 @@ impl Profile {
 
     /// The probability a gesture needs.
     pub fn threshold(&self, gesture: &str) -> f32 {
-        self.thresholds
-            .get(gesture)
-            .copied()
-            .unwrap_or(self.events.threshold)
+        self.thresholds.get(gesture).copied().unwrap_or(self.events.threshold)
     }
 
     /// How a gesture triggers.
@@ -276,35 +240,21 @@ mod tests {
 
     #[test]
     fn several_gestures_may_share_a_command() {
-        let p = Profile::parse(
-            "[bindings]\nsmile = \"FWD\"\nraise_eyebrows = \"FWD\"\n",
-            "x",
-        )
-        .unwrap();
+        let p = Profile::parse("[bindings]\nsmile = \"FWD\"\nraise_eyebrows = \"FWD\"\n", "x").unwrap();
         assert_eq!(p.command("raise_eyebrows"), Some(Command::Forward));
     }
 
     #[test]
     fn bad_profiles_name_the_problem() {
-        let e = Profile::parse("[bindings]\nsneeze = \"FWD\"\n", "p.toml")
-            .unwrap_err()
-            .to_string();
+        let e = Profile::parse("[bindings]\nsneeze = \"FWD\"\n", "p.toml").unwrap_err().to_string();
         assert!(e.contains("unknown gesture `sneeze`"), "{e}");
-        let e = Profile::parse("[bindings]\nsmile = \"JUMP\"\n", "p.toml")
-            .unwrap_err()
-            .to_string();
+        let e = Profile::parse("[bindings]\nsmile = \"JUMP\"\n", "p.toml").unwrap_err().to_string();
         assert!(e.contains("JUMP") && e.contains("unknown command"), "{e}");
-        let e = Profile::parse("[bindings]\nneutral = \"FWD\"\n", "p.toml")
-            .unwrap_err()
-            .to_string();
+        let e = Profile::parse("[bindings]\nneutral = \"FWD\"\n", "p.toml").unwrap_err().to_string();
         assert!(e.contains("neutral"), "{e}");
-        let e = Profile::parse("[events]\nvotes = 9\nwindow = 3\n", "p.toml")
-            .unwrap_err()
-            .to_string();
+        let e = Profile::parse("[events]\nvotes = 9\nwindow = 3\n", "p.toml").unwrap_err().to_string();
         assert!(e.contains("votes"), "{e}");
-        let e = Profile::parse("[bindings\n", "p.toml")
-            .unwrap_err()
-            .to_string();
+        let e = Profile::parse("[bindings\n", "p.toml").unwrap_err().to_string();
         assert!(e.contains("p.toml"), "{e}");
     }
 }

@@ -14,8 +14,7 @@ use crate::command::Command;
 use crate::fragment::{Fragmenter, Reassembler};
 use crate::frame::{Frame, encode_line, next_frame, parse_datagram};
 use crate::message::{
-    Ack, CommandMsg, ErrorMsg, Heartbeat, Hello, Message, PROTOCOL_VERSION, RobotState, Subscribe,
-    Welcome,
+    Ack, CommandMsg, ErrorMsg, Heartbeat, Hello, Message, PROTOCOL_VERSION, RobotState, Subscribe, Welcome,
 };
 use crate::time::now_us;
 
@@ -38,6 +37,8 @@ pub struct ClientConfig {
     pub resend_after: Duration,
     /// Re-sends per discrete command (DESIGN: 3).
     pub max_resends: u32,
+    /// A discrete command with no ack this long after its first send is given up.
+    pub ack_deadline: Duration,
     /// Reconnect back-off: first delay and cap.
     pub backoff: (Duration, Duration),
     /// Ask the server to push `state` at 10 Hz.
@@ -46,11 +47,7 @@ pub struct ClientConfig {
 
 impl ClientConfig {
     /// The DESIGN defaults for a TCP client.
-    pub fn new(
-        addr: impl Into<String>,
-        client: impl Into<String>,
-        robot: impl Into<String>,
-    ) -> Self {
+    pub fn new(addr: impl Into<String>, client: impl Into<String>, robot: impl Into<String>) -> Self {
         Self {
             addr: addr.into(),
             client: client.into(),
@@ -60,6 +57,7 @@ impl ClientConfig {
             heartbeat: Duration::from_millis(100),
             resend_after: Duration::from_millis(150),
             max_resends: 3,
+            ack_deadline: Duration::from_secs(2),
             backoff: (Duration::from_millis(50), Duration::from_secs(2)),
             subscribe: false,
         }
@@ -139,22 +137,12 @@ impl Client {
         tokio::spawn(run(config.clone(), rx, etx));
         // Seqs start at the clock so a restarted client with the same name is not mistaken
         // for a replay of its previous life.
-        Self {
-            tx,
-            events,
-            next_seq: now_us(),
-            config,
-        }
+        Self { tx, events, next_seq: now_us(), config }
     }
 
     /// Queues a command; returns its seq. Motion set-points are dropped (with an event)
     /// rather than queued while the link is down.
-    pub fn send(
-        &mut self,
-        command: Command,
-        gesture: Option<(&str, f32)>,
-        captured_at_us: Option<u64>,
-    ) -> u64 {
+    pub fn send(&mut self, command: Command, gesture: Option<(&str, f32)>, captured_at_us: Option<u64>) -> u64 {
         self.next_seq += 1;
         let msg = CommandMsg {
             client: self.config.client.clone(),
@@ -181,11 +169,7 @@ impl Client {
     }
 
     /// Sends and waits for that command's ack (or its drop), up to `timeout`.
-    pub async fn send_and_wait(
-        &mut self,
-        command: Command,
-        timeout: Duration,
-    ) -> Result<(Ack, u64), String> {
+    pub async fn send_and_wait(&mut self, command: Command, timeout: Duration) -> Result<(Ack, u64), String> {
         let seq = self.send(command, None, None);
         let deadline = tokio::time::Instant::now() + timeout;
         loop {
@@ -194,15 +178,11 @@ impl Client {
                 .map_err(|_| format!("no ack for {command} within {timeout:?}"))?;
             match ev {
                 None => return Err("client stopped".into()),
-                Some(ClientEvent::Ack {
-                    ack, round_trip_us, ..
-                }) if ack.seq == seq => return Ok((ack, round_trip_us)),
+                Some(ClientEvent::Ack { ack, round_trip_us, .. }) if ack.seq == seq => return Ok((ack, round_trip_us)),
                 Some(ClientEvent::Dropped { seq: s, reason, .. }) if s == seq => {
                     return Err(reason);
                 }
-                Some(ClientEvent::ServerError(e))
-                    if e.seq == Some(seq) || e.code == "unauthorized" =>
-                {
+                Some(ClientEvent::ServerError(e)) if e.seq == Some(seq) || e.code == "unauthorized" => {
                     return Err(format!("{}: {}", e.code, e.message));
                 }
                 Some(_) => {}
@@ -224,16 +204,8 @@ impl Drop for Client {
 
 /// A connected transport.
 enum Link {
-    Tcp {
-        stream: TcpStream,
-        buf: BytesMut,
-    },
-    Udp {
-        socket: UdpSocket,
-        fragmenter: Fragmenter,
-        reassembler: Reassembler<()>,
-        buf: Vec<u8>,
-    },
+    Tcp { stream: TcpStream, buf: BytesMut },
+    Udp { socket: UdpSocket, fragmenter: Fragmenter, reassembler: Reassembler<()>, buf: Vec<u8> },
 }
 
 impl Link {
@@ -243,11 +215,7 @@ impl Link {
                 .await?
                 .next()
                 .ok_or_else(|| std::io::Error::other(format!("cannot resolve {}", c.addr)))?;
-            let local = if target.is_ipv4() {
-                "0.0.0.0:0"
-            } else {
-                "[::]:0"
-            };
+            let local = if target.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" };
             let socket = UdpSocket::bind(local).await?;
             socket.connect(target).await?;
             Ok(Link::Udp {
@@ -259,19 +227,14 @@ impl Link {
         } else {
             let stream = TcpStream::connect(&c.addr).await?;
             stream.set_nodelay(true)?;
-            Ok(Link::Tcp {
-                stream,
-                buf: BytesMut::with_capacity(4096),
-            })
+            Ok(Link::Tcp { stream, buf: BytesMut::with_capacity(4096) })
         }
     }
 
     async fn send(&mut self, m: &Message) -> std::io::Result<()> {
         match self {
             Link::Tcp { stream, .. } => stream.write_all(&encode_line(m)).await,
-            Link::Udp {
-                socket, fragmenter, ..
-            } => {
+            Link::Udp { socket, fragmenter, .. } => {
                 for d in fragmenter.datagrams(m) {
                     socket.send(&d).await?;
                 }
@@ -291,18 +254,10 @@ impl Link {
                     });
                 }
                 if stream.read_buf(buf).await? == 0 {
-                    return Err(std::io::Error::new(
-                        std::io::ErrorKind::UnexpectedEof,
-                        "server closed the connection",
-                    ));
+                    return Err(std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "server closed the connection"));
                 }
             },
-            Link::Udp {
-                socket,
-                reassembler,
-                buf,
-                ..
-            } => loop {
+            Link::Udp { socket, reassembler, buf, .. } => loop {
                 let n = socket.recv(buf).await?;
                 match parse_datagram(&buf[..n]) {
                     Ok(Message::Fragment(f)) => match reassembler.push((), f, Instant::now()) {
@@ -318,11 +273,7 @@ impl Link {
     }
 }
 
-async fn run(
-    c: ClientConfig,
-    mut rx: mpsc::UnboundedReceiver<Request>,
-    events: mpsc::UnboundedSender<ClientEvent>,
-) {
+async fn run(c: ClientConfig, mut rx: mpsc::UnboundedReceiver<Request>, events: mpsc::UnboundedSender<ClientEvent>) {
     let emit = |e: ClientEvent| {
         let _ = events.send(e);
     };
@@ -338,14 +289,13 @@ async fn run(
                     break link;
                 }
                 Err(reason) => {
-                    if reason.starts_with("unauthorized") || reason.starts_with("protocol_version")
-                    {
+                    let fatal = ["unauthorized", "protocol_version", "wrong_robot"];
+                    if fatal.iter().any(|code| reason.starts_with(code)) {
                         emit(ClientEvent::LinkLost(reason));
                         return; // retrying cannot help
                     }
                     attempt += 1;
-                    let delay =
-                        (c.backoff.0 * 2u32.saturating_pow(attempt.min(16) - 1)).min(c.backoff.1);
+                    let delay = (c.backoff.0 * 2u32.saturating_pow(attempt.min(16) - 1)).min(c.backoff.1);
                     emit(ClientEvent::Reconnecting { attempt, delay });
                     // Keep taking requests while waiting, so motion set-points are dropped now.
                     let wait = tokio::time::sleep(delay);
@@ -436,18 +386,10 @@ async fn run(
         };
         emit(ClientEvent::LinkLost(lost.clone()));
         // Motion set-points in flight are stale by the time the link is back.
-        let stale: Vec<u64> = pending
-            .iter()
-            .filter(|(_, p)| !p.msg.command.is_discrete())
-            .map(|(&s, _)| s)
-            .collect();
+        let stale: Vec<u64> = pending.iter().filter(|(_, p)| !p.msg.command.is_discrete()).map(|(&s, _)| s).collect();
         for s in stale {
             if let Some(p) = pending.remove(&s) {
-                emit(ClientEvent::Dropped {
-                    seq: s,
-                    command: p.msg.command,
-                    reason: format!("link lost: {lost}"),
-                });
+                emit(ClientEvent::Dropped { seq: s, command: p.msg.command, reason: format!("link lost: {lost}") });
             }
         }
     }
@@ -457,21 +399,9 @@ async fn run(
 fn queue_offline(pending: &mut BTreeMap<u64, Pending>, m: CommandMsg, emit: &impl Fn(ClientEvent)) {
     if m.command.is_discrete() {
         let now = Instant::now();
-        pending.insert(
-            m.seq,
-            Pending {
-                msg: m,
-                first_sent: now,
-                last_sent: now,
-                sends: 0,
-            },
-        );
+        pending.insert(m.seq, Pending { msg: m, first_sent: now, last_sent: now, sends: 0 });
     } else {
-        emit(ClientEvent::Dropped {
-            seq: m.seq,
-            command: m.command,
-            reason: "not connected".into(),
-        });
+        emit(ClientEvent::Dropped { seq: m.seq, command: m.command, reason: "not connected".into() });
     }
 }
 
@@ -489,13 +419,13 @@ async fn resend_due(
         if !p.msg.command.is_discrete() {
             // Never replayed: a late FWD is worse than none.
             if p.first_sent.elapsed() > c.resend_after * 4 {
-                give_up.push((
-                    seq,
-                    "no ack for a motion set-point (not re-sent)".to_string(),
-                ));
+                give_up.push((seq, "no ack for a motion set-point (not re-sent)".to_string()));
             }
         } else if p.sends > c.max_resends {
-            give_up.push((seq, format!("no ack after {} sends", p.sends)));
+            // Out of re-sends: wait for a late ack until the deadline, then give up.
+            if p.first_sent.elapsed() > c.ack_deadline {
+                give_up.push((seq, format!("no ack after {} sends in {} ms", p.sends, c.ack_deadline.as_millis())));
+            }
         } else {
             link.send(&Message::Command(p.msg.clone())).await?;
             p.last_sent = Instant::now();
@@ -504,20 +434,14 @@ async fn resend_due(
     }
     for (seq, reason) in give_up {
         if let Some(p) = pending.remove(&seq) {
-            emit(ClientEvent::Dropped {
-                seq,
-                command: p.msg.command,
-                reason,
-            });
+            emit(ClientEvent::Dropped { seq, command: p.msg.command, reason });
         }
     }
     Ok(())
 }
 
 async fn connect(c: &ClientConfig) -> Result<(Link, Welcome), String> {
-    let mut link = Link::open(c)
-        .await
-        .map_err(|e| format!("cannot connect to {}: {e}", c.addr))?;
+    let mut link = Link::open(c).await.map_err(|e| format!("cannot connect to {}: {e}", c.addr))?;
     let hello = Message::Hello(Hello {
         client: c.client.clone(),
         robot: c.robot.clone(),
@@ -525,9 +449,7 @@ async fn connect(c: &ClientConfig) -> Result<(Link, Welcome), String> {
         token: c.token.clone(),
         compress: c.udp,
     });
-    link.send(&hello)
-        .await
-        .map_err(|e| format!("sending hello: {e}"))?;
+    link.send(&hello).await.map_err(|e| format!("sending hello: {e}"))?;
     let answer = tokio::time::timeout(Duration::from_secs(1), async {
         loop {
             match link.recv().await {

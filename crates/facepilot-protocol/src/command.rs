@@ -99,10 +99,7 @@ impl FromStr for Command {
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let up = s.trim().to_ascii_uppercase();
-        Command::ALL
-            .into_iter()
-            .find(|c| c.code() == up)
-            .ok_or_else(|| UnknownCommand(s.to_string()))
+        Command::ALL.into_iter().find(|c| c.code() == up).ok_or_else(|| UnknownCommand(s.to_string()))
     }
 }
 

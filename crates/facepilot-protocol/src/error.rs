@@ -54,28 +54,18 @@ impl ProtocolError {
     /// The offending message's seq, if known.
     pub fn seq(&self) -> Option<u64> {
         match self {
-            ProtocolError::BadMessage { seq, .. } | ProtocolError::UnknownCommand { seq, .. } => {
-                *seq
-            }
+            ProtocolError::BadMessage { seq, .. } | ProtocolError::UnknownCommand { seq, .. } => *seq,
             _ => None,
         }
     }
 
     /// The `error` reply.
     pub fn to_message(&self) -> Message {
-        Message::Error(ErrorMsg {
-            code: self.code().into(),
-            message: self.to_string(),
-            seq: self.seq(),
-        })
+        Message::Error(ErrorMsg { code: self.code().into(), message: self.to_string(), seq: self.seq() })
     }
 }
 
 /// An `error` message from a code and text.
 pub fn error_message(code: &str, message: impl Into<String>, seq: Option<u64>) -> Message {
-    Message::Error(ErrorMsg {
-        code: code.into(),
-        message: message.into(),
-        seq,
-    })
+    Message::Error(ErrorMsg { code: code.into(), message: message.into(), seq })
 }

@@ -34,11 +34,7 @@ impl Fragmenter {
         if json.len() <= MAX_DATAGRAM {
             return vec![json];
         }
-        let payload = if self.compress {
-            miniz_oxide::deflate::compress_to_vec(&json, 6)
-        } else {
-            json
-        };
+        let payload = if self.compress { miniz_oxide::deflate::compress_to_vec(&json, 6) } else { json };
         self.next_id += 1;
         let chunks: Vec<&[u8]> = payload.chunks(CHUNK).collect();
         let count = chunks.len() as u32;
@@ -79,53 +75,29 @@ pub struct Reassembler<K> {
 impl<K: Hash + Eq + Clone> Reassembler<K> {
     /// Drops a message whose fragments have not all arrived within `timeout`.
     pub fn new(timeout: Duration) -> Self {
-        Self {
-            partial: HashMap::new(),
-            timeout,
-            expired: 0,
-        }
+        Self { partial: HashMap::new(), timeout, expired: 0 }
     }
 
     /// Adds a fragment; returns the message once all its pieces are in.
-    pub fn push(
-        &mut self,
-        from: K,
-        f: Fragment,
-        now: Instant,
-    ) -> Result<Option<Message>, ProtocolError> {
+    pub fn push(&mut self, from: K, f: Fragment, now: Instant) -> Result<Option<Message>, ProtocolError> {
         self.expire(now);
-        let bad = |detail: String| ProtocolError::BadMessage {
-            kind: Some("fragment".into()),
-            detail,
-            seq: None,
-        };
+        let bad = |detail: String| ProtocolError::BadMessage { kind: Some("fragment".into()), detail, seq: None };
         if f.count == 0 || f.count > MAX_FRAGMENTS || f.index >= f.count {
-            return Err(bad(format!(
-                "fragment {}/{} out of range (at most {MAX_FRAGMENTS})",
-                f.index, f.count
-            )));
+            return Err(bad(format!("fragment {}/{} out of range (at most {MAX_FRAGMENTS})", f.index, f.count)));
         }
-        let data = B64
-            .decode(f.data.as_bytes())
-            .map_err(|e| bad(format!("data is not base64: {e}")))?;
+        let data = B64.decode(f.data.as_bytes()).map_err(|e| bad(format!("data is not base64: {e}")))?;
         if self.partial.len() >= MAX_PARTIAL && !self.partial.contains_key(&(from.clone(), f.id)) {
             return Err(bad("too many incomplete messages".into()));
         }
-        let p = self
-            .partial
-            .entry((from.clone(), f.id))
-            .or_insert_with(|| Partial {
-                count: f.count,
-                pieces: vec![None; f.count as usize],
-                received: 0,
-                compressed: f.compressed,
-                started: now,
-            });
+        let p = self.partial.entry((from.clone(), f.id)).or_insert_with(|| Partial {
+            count: f.count,
+            pieces: vec![None; f.count as usize],
+            received: 0,
+            compressed: f.compressed,
+            started: now,
+        });
         if p.count != f.count {
-            return Err(bad(format!(
-                "fragment count changed from {} to {}",
-                p.count, f.count
-            )));
+            return Err(bad(format!("fragment count changed from {} to {}", p.count, f.count)));
         }
         let slot = &mut p.pieces[f.index as usize];
         if slot.is_none() {
@@ -145,8 +117,7 @@ impl<K: Hash + Eq + Clone> Reassembler<K> {
         } else {
             payload
         };
-        let text = std::str::from_utf8(&json)
-            .map_err(|e| ProtocolError::NotJson(format!("not UTF-8: {e}")))?;
+        let text = std::str::from_utf8(&json).map_err(|e| ProtocolError::NotJson(format!("not UTF-8: {e}")))?;
         Message::parse(text).map(Some)
     }
 
@@ -154,8 +125,7 @@ impl<K: Hash + Eq + Clone> Reassembler<K> {
     pub fn expire(&mut self, now: Instant) -> usize {
         let before = self.partial.len();
         let timeout = self.timeout;
-        self.partial
-            .retain(|_, p| now.duration_since(p.started) < timeout);
+        self.partial.retain(|_, p| now.duration_since(p.started) < timeout);
         let n = before - self.partial.len();
         self.expired += n as u64;
         n
@@ -176,11 +146,7 @@ mod tests {
         Message::Robots(Robots {
             robots: Some(
                 (0..200)
-                    .map(|i| RobotPort {
-                        robot: format!("robot-{i}"),
-                        tcp: 4000 + i,
-                        udp: Some(5000 + i),
-                    })
+                    .map(|i| RobotPort { robot: format!("robot-{i}"), tcp: 4000 + i, udp: Some(5000 + i) })
                     .collect(),
             ),
         })
@@ -189,10 +155,7 @@ mod tests {
     #[test]
     fn large_messages_fragment_and_reassemble_in_any_order() {
         for compress in [false, true] {
-            let mut f = Fragmenter {
-                compress,
-                ..Default::default()
-            };
+            let mut f = Fragmenter { compress, ..Default::default() };
             let mut grams = f.datagrams(&big());
             assert!(grams.len() > 1);
             assert!(grams.iter().all(|g| g.len() <= MAX_DATAGRAM));
@@ -201,9 +164,7 @@ mod tests {
             let now = Instant::now();
             let mut out = None;
             for g in grams {
-                let Message::Fragment(fr) = crate::frame::parse_datagram(&g).unwrap() else {
-                    panic!()
-                };
+                let Message::Fragment(fr) = crate::frame::parse_datagram(&g).unwrap() else { panic!() };
                 if let Some(m) = r.push("peer", fr, now).unwrap() {
                     out = Some(m);
                 }
@@ -215,12 +176,7 @@ mod tests {
     #[test]
     fn compression_means_fewer_datagrams() {
         let plain = Fragmenter::default().datagrams(&big()).len();
-        let packed = Fragmenter {
-            compress: true,
-            ..Default::default()
-        }
-        .datagrams(&big())
-        .len();
+        let packed = Fragmenter { compress: true, ..Default::default() }.datagrams(&big()).len();
         assert!(packed < plain, "{packed} vs {plain}");
     }
 
@@ -230,9 +186,7 @@ mod tests {
         let grams = f.datagrams(&big());
         let mut r = Reassembler::new(Duration::from_millis(100));
         let t0 = Instant::now();
-        let Message::Fragment(fr) = crate::frame::parse_datagram(&grams[0]).unwrap() else {
-            panic!()
-        };
+        let Message::Fragment(fr) = crate::frame::parse_datagram(&grams[0]).unwrap() else { panic!() };
         assert_eq!(r.push(1u8, fr, t0).unwrap(), None);
         assert_eq!(r.pending(), 1);
         assert_eq!(r.expire(t0 + Duration::from_millis(150)), 1);

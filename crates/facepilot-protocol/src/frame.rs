@@ -31,20 +31,14 @@ pub fn next_frame(buf: &mut BytesMut) -> Option<Frame> {
             if buf.len() > MAX_LINE {
                 let size = buf.len();
                 buf.clear();
-                return Some(Frame::Oversize(ProtocolError::Oversize {
-                    size,
-                    limit: MAX_LINE,
-                }));
+                return Some(Frame::Oversize(ProtocolError::Oversize { size, limit: MAX_LINE }));
             }
             return None;
         };
         let line = buf.split_to(pos);
         buf.advance(1);
         if line.len() > MAX_LINE {
-            return Some(Frame::Oversize(ProtocolError::Oversize {
-                size: line.len(),
-                limit: MAX_LINE,
-            }));
+            return Some(Frame::Oversize(ProtocolError::Oversize { size: line.len(), limit: MAX_LINE }));
         }
         let line = line.strip_suffix(b"\r").unwrap_or(&line);
         if line.iter().all(u8::is_ascii_whitespace) {
@@ -63,13 +57,9 @@ pub fn next_frame(buf: &mut BytesMut) -> Option<Frame> {
 /// Parses one UDP datagram.
 pub fn parse_datagram(data: &[u8]) -> Result<Message, ProtocolError> {
     if data.len() > MAX_DATAGRAM {
-        return Err(ProtocolError::Oversize {
-            size: data.len(),
-            limit: MAX_DATAGRAM,
-        });
+        return Err(ProtocolError::Oversize { size: data.len(), limit: MAX_DATAGRAM });
     }
-    let text =
-        std::str::from_utf8(data).map_err(|e| ProtocolError::NotJson(format!("not UTF-8: {e}")))?;
+    let text = std::str::from_utf8(data).map_err(|e| ProtocolError::NotJson(format!("not UTF-8: {e}")))?;
     Message::parse(text.trim_end())
 }
 
@@ -91,30 +81,18 @@ mod tests {
     #[test]
     fn lines_split_and_incomplete_waits() {
         let mut b = buf(b"{\"type\":\"subscribe\"}\n\n{\"type\":\"rob");
-        assert!(matches!(
-            next_frame(&mut b),
-            Some(Frame::Message(Message::Subscribe(_)))
-        ));
+        assert!(matches!(next_frame(&mut b), Some(Frame::Message(Message::Subscribe(_)))));
         assert_eq!(next_frame(&mut b), None);
         b.extend_from_slice(b"ots\"}\r\n");
-        assert!(matches!(
-            next_frame(&mut b),
-            Some(Frame::Message(Message::Robots(_)))
-        ));
+        assert!(matches!(next_frame(&mut b), Some(Frame::Message(Message::Robots(_)))));
         assert!(b.is_empty());
     }
 
     #[test]
     fn bad_lines_are_reported_and_skipped() {
         let mut b = buf(b"garbage\n\xff\xfe\n{\"type\":\"subscribe\"}\n");
-        assert!(matches!(
-            next_frame(&mut b),
-            Some(Frame::Bad(ProtocolError::NotJson(_)))
-        ));
-        assert!(matches!(
-            next_frame(&mut b),
-            Some(Frame::Bad(ProtocolError::NotJson(_)))
-        ));
+        assert!(matches!(next_frame(&mut b), Some(Frame::Bad(ProtocolError::NotJson(_)))));
+        assert!(matches!(next_frame(&mut b), Some(Frame::Bad(ProtocolError::NotJson(_)))));
         assert!(matches!(next_frame(&mut b), Some(Frame::Message(_))));
     }
 
@@ -137,9 +115,7 @@ mod tests {
         let alphabet = b"{}[]\":,\n\\ 0123456789abcdefghijklmnopqrstuvwxyztype\xff";
         for _ in 0..2000 {
             let n = (rnd() % 200) as usize;
-            let data: Vec<u8> = (0..n)
-                .map(|_| alphabet[(rnd() % alphabet.len() as u64) as usize])
-                .collect();
+            let data: Vec<u8> = (0..n).map(|_| alphabet[(rnd() % alphabet.len() as u64) as usize]).collect();
             let mut b = BytesMut::from(&data[..]);
             while next_frame(&mut b).is_some() {}
             let _ = parse_datagram(&data);

@@ -270,8 +270,7 @@ impl Message {
     /// Parses one message, with an error that names what is wrong: not JSON, not an object,
     /// no or unknown `type`, an unknown command, or a missing/mistyped field.
     pub fn parse(text: &str) -> Result<Message, ProtocolError> {
-        let value: Value =
-            serde_json::from_str(text).map_err(|e| ProtocolError::NotJson(e.to_string()))?;
+        let value: Value = serde_json::from_str(text).map_err(|e| ProtocolError::NotJson(e.to_string()))?;
         let obj = value.as_object().ok_or_else(|| ProtocolError::BadMessage {
             kind: None,
             detail: format!("expected a JSON object, got {}", json_kind(&value)),
@@ -288,11 +287,7 @@ impl Message {
                 });
             }
             None => {
-                return Err(ProtocolError::BadMessage {
-                    kind: None,
-                    detail: "missing `type`".into(),
-                    seq,
-                });
+                return Err(ProtocolError::BadMessage { kind: None, detail: "missing `type`".into(), seq });
             }
         };
         if !TYPES.contains(&kind.as_str()) {
@@ -302,10 +297,7 @@ impl Message {
             && let Some(Value::String(c)) = obj.get("command")
             && c.parse::<Command>().is_err()
         {
-            return Err(ProtocolError::UnknownCommand {
-                command: c.clone(),
-                seq,
-            });
+            return Err(ProtocolError::UnknownCommand { command: c.clone(), seq });
         }
         serde_json::from_value(value).map_err(|e| ProtocolError::BadMessage {
             kind: Some(kind),
@@ -317,9 +309,8 @@ impl Message {
     /// One line of JSON (no newline).
     pub fn to_json(&self) -> String {
         // Serialising these plain structs cannot fail (no maps with non-string keys).
-        serde_json::to_string(self).unwrap_or_else(|e| {
-            format!("{{\"type\":\"error\",\"code\":\"internal\",\"message\":\"{e}\"}}")
-        })
+        serde_json::to_string(self)
+            .unwrap_or_else(|e| format!("{{\"type\":\"error\",\"code\":\"internal\",\"message\":\"{e}\"}}"))
     }
 }
 
@@ -340,24 +331,15 @@ mod tests {
 
     #[test]
     fn the_design_examples_parse() {
-        let m =
-            Message::parse(r#"{"type":"hello","client":"c1","robot":"r0","protocol":1}"#).unwrap();
+        let m = Message::parse(r#"{"type":"hello","client":"c1","robot":"r0","protocol":1}"#).unwrap();
         assert!(matches!(m, Message::Hello(ref h) if h.client == "c1" && h.robot == "r0"));
         let m = Message::parse(
             r#"{"type":"command","client":"c1","robot":"r0","seq":7,"command":"FWD","sent_at_us":1,"gesture":"smile","confidence":0.97}"#,
         )
         .unwrap();
-        assert!(
-            matches!(m, Message::Command(ref c) if c.seq == 7 && c.command == Command::Forward)
-        );
-        assert!(matches!(
-            Message::parse(r#"{"type":"robots"}"#).unwrap(),
-            Message::Robots(Robots { robots: None })
-        ));
-        assert!(matches!(
-            Message::parse(r#"{"type":"subscribe"}"#).unwrap(),
-            Message::Subscribe(_)
-        ));
+        assert!(matches!(m, Message::Command(ref c) if c.seq == 7 && c.command == Command::Forward));
+        assert!(matches!(Message::parse(r#"{"type":"robots"}"#).unwrap(), Message::Robots(Robots { robots: None })));
+        assert!(matches!(Message::parse(r#"{"type":"subscribe"}"#).unwrap(), Message::Subscribe(_)));
     }
 
     #[test]
@@ -375,10 +357,7 @@ mod tests {
                 r#"{"type":"command","client":"c","robot":"r","seq":"one","command":"FWD","sent_at_us":0}"#,
                 "bad_message",
             ),
-            (
-                r#"{"type":"hello","client":"c","protocol":1}"#,
-                "bad_message",
-            ),
+            (r#"{"type":"hello","client":"c","protocol":1}"#, "bad_message"),
         ];
         for (text, code) in cases {
             let e = Message::parse(text).unwrap_err();
@@ -386,7 +365,9 @@ mod tests {
         }
         let e = Message::parse(r#"{"type":"hello","client":"c","protocol":1}"#).unwrap_err();
         assert!(e.to_string().contains("robot"), "{e}");
-        let e = Message::parse(r#"{"type":"command","client":"c","robot":"r","seq":3,"command":"JUMP","sent_at_us":0}"#).unwrap_err();
+        let e =
+            Message::parse(r#"{"type":"command","client":"c","robot":"r","seq":3,"command":"JUMP","sent_at_us":0}"#)
+                .unwrap_err();
         assert_eq!(e.seq(), Some(3));
     }
 

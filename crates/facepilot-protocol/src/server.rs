@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use bytes::BytesMut;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
-use tokio::sync::{Semaphore, broadcast, mpsc, oneshot, watch};
+use tokio::sync::{Semaphore, mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 
 use crate::command::Command;
@@ -21,8 +21,7 @@ use crate::error::error_message;
 use crate::fragment::{Fragmenter, Reassembler};
 use crate::frame::{Frame, MAX_DATAGRAM, encode_line, next_frame, parse_datagram};
 use crate::message::{
-    Ack, AckStatus, CommandMsg, HeartbeatAck, Message, PROTOCOL_VERSION, RobotPort, RobotState,
-    Robots, Welcome,
+    Ack, AckStatus, CommandMsg, HeartbeatAck, Message, PROTOCOL_VERSION, RobotPort, RobotState, Robots, Welcome,
 };
 use crate::session::{Sessions, Verdict};
 use crate::time::now_us;
@@ -126,7 +125,9 @@ struct Shared {
 pub struct RunningServer {
     /// Robot → ports.
     pub ports: Vec<RobotPort>,
-    shutdown: broadcast::Sender<()>,
+    /// `true` once shutting down. A watch, not a broadcast: a connection accepted while the
+    /// flag goes up still sees it (a broadcast receiver made after the send would not).
+    shutdown: watch::Sender<bool>,
     tasks: Vec<JoinHandle<()>>,
 }
 
@@ -138,7 +139,7 @@ impl RunningServer {
 
     /// Stops accepting, closes every connection, and waits for the tasks.
     pub async fn shutdown(self) {
-        let _ = self.shutdown.send(());
+        let _ = self.shutdown.send(true);
         for t in self.tasks {
             let _ = t.await;
         }
@@ -161,88 +162,52 @@ pub async fn serve(
     let mut udps = Vec::new();
     let mut ports = Vec::new();
     for (i, robot) in config.robots.iter().enumerate() {
-        let want = if config.port == 0 {
-            0
-        } else {
-            config.port + i as u16
-        };
+        let want = if config.port == 0 { 0 } else { config.port + i as u16 };
         let addr = SocketAddr::new(config.bind, want);
-        let l = TcpListener::bind(addr)
-            .await
-            .map_err(|source| ServeError::Bind { addr, source })?;
-        let tcp = l
-            .local_addr()
-            .map_err(|source| ServeError::Bind { addr, source })?
-            .port();
+        let l = TcpListener::bind(addr).await.map_err(|source| ServeError::Bind { addr, source })?;
+        let tcp = l.local_addr().map_err(|source| ServeError::Bind { addr, source })?.port();
         let udp = if config.udp {
             let uaddr = SocketAddr::new(config.bind, tcp);
-            let u = UdpSocket::bind(uaddr)
-                .await
-                .map_err(|source| ServeError::Bind {
-                    addr: uaddr,
-                    source,
-                })?;
+            let u = UdpSocket::bind(uaddr).await.map_err(|source| ServeError::Bind { addr: uaddr, source })?;
             udps.push((i, u));
             Some(tcp)
         } else {
             None
         };
         listeners.push((i, l));
-        ports.push(RobotPort {
-            robot: robot.clone(),
-            tcp,
-            udp,
-        });
+        ports.push(RobotPort { robot: robot.clone(), tcp, udp });
     }
     let shared = Arc::new(Shared {
-        sessions: config
-            .robots
-            .iter()
-            .map(|_| Mutex::new(Sessions::default()))
-            .collect(),
+        sessions: config.robots.iter().map(|_| Mutex::new(Sessions::default())).collect(),
         config,
         ports: ports.clone(),
         backend,
         states,
         next_session: Mutex::new(0),
     });
-    let (shutdown, _) = broadcast::channel(1);
+    let (shutdown, _) = watch::channel(false);
     let mut tasks = Vec::new();
     for (i, l) in listeners {
-        tasks.push(tokio::spawn(accept_loop(
-            Arc::clone(&shared),
-            i,
-            l,
-            shutdown.subscribe(),
-        )));
+        tasks.push(tokio::spawn(accept_loop(Arc::clone(&shared), i, l, shutdown.subscribe())));
     }
     for (i, u) in udps {
-        tasks.push(tokio::spawn(udp_loop(
-            Arc::clone(&shared),
-            i,
-            u,
-            shutdown.subscribe(),
-        )));
+        tasks.push(tokio::spawn(udp_loop(Arc::clone(&shared), i, u, shutdown.subscribe())));
     }
-    Ok(RunningServer {
-        ports,
-        shutdown,
-        tasks,
-    })
+    Ok(RunningServer { ports, shutdown, tasks })
 }
 
-async fn accept_loop(
-    shared: Arc<Shared>,
-    robot: usize,
-    listener: TcpListener,
-    mut stop: broadcast::Receiver<()>,
-) {
+/// Resolves once the shutdown flag is up (at once if it already is).
+async fn stopped(stop: &mut watch::Receiver<bool>) {
+    let _ = stop.wait_for(|&down| down).await;
+}
+
+async fn accept_loop(shared: Arc<Shared>, robot: usize, listener: TcpListener, mut stop: watch::Receiver<bool>) {
     let permits = Arc::new(Semaphore::new(shared.config.max_connections));
     let mut conns = Vec::new();
     let mut backoff = Duration::from_millis(10);
     loop {
         let accepted = tokio::select! {
-            _ = stop.recv() => break,
+            _ = stopped(&mut stop) => break,
             a = listener.accept() => a,
         };
         let (mut stream, peer) = match accepted {
@@ -260,16 +225,12 @@ async fn accept_loop(
         };
         let _ = stream.set_nodelay(true);
         let Ok(permit) = Arc::clone(&permits).try_acquire_owned() else {
-            let msg = error_message(
-                "too_many_connections",
-                "connection limit reached; try later",
-                None,
-            );
+            let msg = error_message("too_many_connections", "connection limit reached; try later", None);
             let _ = stream.write_all(&encode_line(&msg)).await;
             continue;
         };
         let s = Arc::clone(&shared);
-        let stop_conn = stop.resubscribe();
+        let stop_conn = stop.clone();
         conns.retain(|h: &JoinHandle<()>| !h.is_finished());
         conns.push(tokio::spawn(async move {
             if let Err(e) = tcp_connection(s, robot, stream, stop_conn).await {
@@ -291,86 +252,52 @@ struct Peer {
     compress: bool,
 }
 
-/// Handles one message; returns the replies and whether to close afterwards.
-async fn handle(shared: &Shared, peer: &mut Peer, msg: Message) -> (Vec<Message>, bool) {
+/// Handles one message other than a command (those go to the peer's [`CommandWorker`]);
+/// returns the replies and whether to close afterwards.
+fn handle(shared: &Shared, peer: &mut Peer, msg: Message) -> (Vec<Message>, bool) {
     let robot_name = &shared.config.robots[peer.robot];
     match msg {
         Message::Hello(h) => {
             if h.protocol != PROTOCOL_VERSION {
-                let m = format!(
-                    "protocol {} not supported (this server speaks {PROTOCOL_VERSION})",
-                    h.protocol
-                );
+                let m = format!("protocol {} not supported (this server speaks {PROTOCOL_VERSION})", h.protocol);
                 return (vec![error_message("protocol_version", m, None)], true);
             }
             if let Some(token) = &shared.config.token
                 && h.token.as_deref() != Some(token.as_str())
             {
-                let m = if h.token.is_some() {
-                    "wrong token"
-                } else {
-                    "this server needs a token in hello"
-                };
+                let m = if h.token.is_some() { "wrong token" } else { "this server needs a token in hello" };
                 return (vec![error_message("unauthorized", m, None)], true);
             }
             if &h.robot != robot_name {
-                let m = format!(
-                    "this port serves robot `{robot_name}`, not `{}` (ask `robots` for the map)",
-                    h.robot
-                );
+                let m = format!("this port serves robot `{robot_name}`, not `{}` (ask `robots` for the map)", h.robot);
                 return (vec![error_message("wrong_robot", m, None)], false);
             }
             peer.client = Some(h.client);
             peer.compress = h.compress;
             let session = {
-                let mut n = shared
-                    .next_session
-                    .lock()
-                    .unwrap_or_else(|e| e.into_inner());
+                let mut n = shared.next_session.lock().unwrap_or_else(|e| e.into_inner());
                 *n += 1;
                 *n
             };
-            let w = Welcome {
-                robot: robot_name.clone(),
-                session,
-                server_time_us: now_us(),
-                compress: h.compress,
-            };
+            let w = Welcome { robot: robot_name.clone(), session, server_time_us: now_us(), compress: h.compress };
             (vec![Message::Welcome(w)], false)
         }
-        Message::Robots(_) => (
-            vec![Message::Robots(Robots {
-                robots: Some(shared.ports.clone()),
-            })],
-            false,
-        ),
+        Message::Robots(_) => (vec![Message::Robots(Robots { robots: Some(shared.ports.clone()) })], false),
         Message::Heartbeat(hb) => {
             if peer.client.is_none() {
-                return (
-                    vec![error_message(
-                        "no_hello",
-                        "send hello before heartbeats",
-                        Some(hb.seq),
-                    )],
-                    false,
-                );
+                return (vec![error_message("no_hello", "send hello before heartbeats", Some(hb.seq))], false);
             }
-            let _ = shared
-                .backend
-                .try_send(BackendRequest::Alive { robot: peer.robot });
-            (
-                vec![Message::HeartbeatAck(HeartbeatAck {
-                    seq: hb.seq,
-                    server_time_us: now_us(),
-                })],
-                false,
-            )
+            let _ = shared.backend.try_send(BackendRequest::Alive { robot: peer.robot });
+            (vec![Message::HeartbeatAck(HeartbeatAck { seq: hb.seq, server_time_us: now_us() })], false)
         }
         Message::Subscribe(_) => {
             peer.subscribed = true;
             (vec![], false)
         }
-        Message::Command(c) => (vec![command(shared, peer, c).await], false),
+        Message::Command(c) => {
+            // Dispatched before `handle` is called; kept total for safety.
+            (vec![error_message("internal", "command reached the wrong handler", Some(c.seq))], false)
+        }
         other => {
             let kind = other.to_json();
             let kind = kind.split('"').nth(3).unwrap_or("?").to_string();
@@ -380,117 +307,113 @@ async fn handle(shared: &Shared, peer: &mut Peer, msg: Message) -> (Vec<Message>
     }
 }
 
-async fn command(shared: &Shared, peer: &Peer, c: CommandMsg) -> Message {
+/// Runs one peer's commands in order, off the connection's read loop, so a slow robot
+/// never delays heartbeat answers (which would look like a lost link).
+struct CommandWorker {
+    tx: mpsc::UnboundedSender<(Option<String>, CommandMsg)>,
+}
+
+impl CommandWorker {
+    /// Starts the worker; each command's reply goes to `out`.
+    fn start(shared: Arc<Shared>, robot: usize, out: mpsc::UnboundedSender<Message>) -> Self {
+        let (tx, mut rx) = mpsc::unbounded_channel::<(Option<String>, CommandMsg)>();
+        tokio::spawn(async move {
+            while let Some((client, c)) = rx.recv().await {
+                let peer = Peer { robot, client, subscribed: false, compress: false };
+                if let Some(reply) = command(&shared, &peer, c).await
+                    && out.send(reply).is_err()
+                {
+                    return;
+                }
+            }
+        });
+        Self { tx }
+    }
+
+    fn submit(&self, client: Option<String>, c: CommandMsg) {
+        let _ = self.tx.send((client, c));
+    }
+}
+
+/// Judges and applies a command; `None` for a copy of one still executing (its own ack is
+/// on the way).
+async fn command(shared: &Shared, peer: &Peer, c: CommandMsg) -> Option<Message> {
     let received_at_us = now_us();
     let Some(client) = peer.client.clone() else {
-        return error_message("no_hello", "send hello before commands", Some(c.seq));
+        return Some(error_message("no_hello", "send hello before commands", Some(c.seq)));
     };
     let robot_name = &shared.config.robots[peer.robot];
     if &c.robot != robot_name {
         let m = format!("this port serves robot `{robot_name}`, not `{}`", c.robot);
-        return error_message("wrong_robot", m, Some(c.seq));
+        return Some(error_message("wrong_robot", m, Some(c.seq)));
     }
-    let current = || {
-        shared
-            .states
-            .borrow()
-            .get(peer.robot)
-            .cloned()
-            .unwrap_or_default()
-    };
+    let current = || shared.states.borrow().get(peer.robot).cloned().unwrap_or_default();
     let ack = |status, reason: Option<String>, executed_at_us, state| {
-        Message::Ack(Ack {
-            client: client.clone(),
-            seq: c.seq,
-            status,
-            reason,
-            received_at_us,
-            executed_at_us,
-            state,
-        })
+        Message::Ack(Ack { client: client.clone(), seq: c.seq, status, reason, received_at_us, executed_at_us, state })
     };
-    let verdict = shared.sessions[peer.robot]
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .judge(&client, c.seq, c.command);
-    match verdict {
+    let verdict = shared.sessions[peer.robot].lock().unwrap_or_else(|e| e.into_inner()).judge(
+        &client,
+        c.seq,
+        c.command,
+        received_at_us,
+    );
+    Some(match verdict {
+        Verdict::InFlight => return None,
         Verdict::Duplicate(done) => {
             let reason = Some(format!("seq {} was already applied", c.seq));
-            ack(
-                AckStatus::Duplicate,
-                reason,
-                done.unwrap_or(received_at_us),
-                current(),
-            )
+            ack(AckStatus::Duplicate, reason, done, current())
         }
-        Verdict::Reject(reason) => {
-            ack(AckStatus::Rejected, Some(reason), received_at_us, current())
-        }
+        Verdict::Reject(reason) => ack(AckStatus::Rejected, Some(reason), received_at_us, current()),
         Verdict::Apply => {
             let (tx, rx) = oneshot::channel();
-            let req = BackendRequest::Execute {
-                robot: peer.robot,
-                command: c.command,
-                received_at_us,
-                reply: tx,
-            };
+            let req = BackendRequest::Execute { robot: peer.robot, command: c.command, received_at_us, reply: tx };
             let outcome = match shared.backend.send(req).await {
-                Ok(()) => tokio::time::timeout(Duration::from_secs(2), rx)
-                    .await
-                    .ok()
-                    .and_then(Result::ok),
+                Ok(()) => tokio::time::timeout(Duration::from_secs(2), rx).await.ok().and_then(Result::ok),
                 Err(_) => None,
             };
             match outcome {
-                None => ack(
-                    AckStatus::Rejected,
-                    Some("the robot backend is not responding".into()),
-                    now_us(),
-                    current(),
-                ),
+                None => {
+                    let t = now_us();
+                    shared.sessions[peer.robot].lock().unwrap_or_else(|e| e.into_inner()).executed(&client, c.seq, t);
+                    ack(AckStatus::Rejected, Some("the robot backend is not responding".into()), t, current())
+                }
                 Some(ex) => {
-                    shared.sessions[peer.robot]
-                        .lock()
-                        .unwrap_or_else(|e| e.into_inner())
-                        .executed(&client, c.seq, ex.executed_at_us);
+                    shared.sessions[peer.robot].lock().unwrap_or_else(|e| e.into_inner()).executed(
+                        &client,
+                        c.seq,
+                        ex.executed_at_us,
+                    );
                     match ex.result {
                         Ok(()) => ack(AckStatus::Executed, None, ex.executed_at_us, ex.state),
-                        Err(reason) => ack(
-                            AckStatus::Rejected,
-                            Some(reason),
-                            ex.executed_at_us,
-                            ex.state,
-                        ),
+                        Err(reason) => ack(AckStatus::Rejected, Some(reason), ex.executed_at_us, ex.state),
                     }
                 }
             }
         }
-    }
+    })
 }
 
 async fn tcp_connection(
     shared: Arc<Shared>,
     robot: usize,
     stream: TcpStream,
-    mut stop: broadcast::Receiver<()>,
+    mut stop: watch::Receiver<bool>,
 ) -> std::io::Result<()> {
     let (mut rd, mut wr) = stream.into_split();
     let mut buf = BytesMut::with_capacity(4096);
-    let mut peer = Peer {
-        robot,
-        client: None,
-        subscribed: false,
-        compress: false,
-    };
+    let mut peer = Peer { robot, client: None, subscribed: false, compress: false };
+    let (acks_tx, mut acks) = mpsc::unbounded_channel();
+    let worker = CommandWorker::start(Arc::clone(&shared), robot, acks_tx);
     let mut tick = tokio::time::interval(shared.config.state_period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
         tokio::select! {
-            _ = stop.recv() => return Ok(()),
+            _ = stopped(&mut stop) => return Ok(()),
             _ = tick.tick(), if peer.subscribed => {
                 let state = shared.states.borrow().get(robot).cloned().unwrap_or_default();
                 wr.write_all(&encode_line(&Message::State(state))).await?;
             }
+            Some(ack) = acks.recv() => wr.write_all(&encode_line(&ack)).await?,
             n = rd.read_buf(&mut buf) => {
                 if n? == 0 {
                     return Ok(()); // peer closed; a truncated last line is simply dropped
@@ -499,8 +422,9 @@ async fn tcp_connection(
                 let mut close = false;
                 while let Some(frame) = next_frame(&mut buf) {
                     match frame {
+                        Frame::Message(Message::Command(c)) => worker.submit(peer.client.clone(), c),
                         Frame::Message(m) => {
-                            let (replies, c) = handle(&shared, &mut peer, m).await;
+                            let (replies, c) = handle(&shared, &mut peer, m);
                             out.extend(replies.iter().flat_map(encode_line));
                             if c {
                                 close = true;
@@ -532,22 +456,20 @@ struct UdpPeer {
     peer: Peer,
     fragmenter: Fragmenter,
     last_seen: Instant,
+    worker: CommandWorker,
 }
 
-async fn udp_loop(
-    shared: Arc<Shared>,
-    robot: usize,
-    socket: UdpSocket,
-    mut stop: broadcast::Receiver<()>,
-) {
+async fn udp_loop(shared: Arc<Shared>, robot: usize, socket: UdpSocket, mut stop: watch::Receiver<bool>) {
     let mut peers: HashMap<SocketAddr, UdpPeer> = HashMap::new();
     let mut reassembler = Reassembler::new(Duration::from_secs(1));
     let mut buf = vec![0u8; 64 * 1024];
+    // Command replies from every peer's worker, with the address they go to.
+    let (acks_tx, mut acks) = mpsc::unbounded_channel::<(SocketAddr, Message)>();
     let mut tick = tokio::time::interval(shared.config.state_period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
         tokio::select! {
-            _ = stop.recv() => return,
+            _ = stopped(&mut stop) => return,
             _ = tick.tick() => {
                 // Forget peers silent for a minute; push state to subscribers.
                 peers.retain(|_, p| p.last_seen.elapsed() < Duration::from_secs(60));
@@ -558,12 +480,32 @@ async fn udp_loop(
                     }
                 }
             }
+            Some((to, ack)) = acks.recv() => {
+                if let Some(p) = peers.get_mut(&to) {
+                    for d in p.fragmenter.datagrams(&ack) {
+                        let _ = socket.send_to(&d, to).await;
+                    }
+                }
+            }
             r = socket.recv_from(&mut buf) => {
                 let Ok((n, from)) = r else { continue };
-                let entry = peers.entry(from).or_insert_with(|| UdpPeer {
-                    peer: Peer { robot, client: None, subscribed: false, compress: false },
-                    fragmenter: Fragmenter::default(),
-                    last_seen: Instant::now(),
+                let entry = peers.entry(from).or_insert_with(|| {
+                    // Each peer's replies are tagged with its address on the way back.
+                    let (tx, mut rx) = mpsc::unbounded_channel();
+                    let tagged = acks_tx.clone();
+                    tokio::spawn(async move {
+                        while let Some(m) = rx.recv().await {
+                            if tagged.send((from, m)).is_err() {
+                                return;
+                            }
+                        }
+                    });
+                    UdpPeer {
+                        peer: Peer { robot, client: None, subscribed: false, compress: false },
+                        fragmenter: Fragmenter::default(),
+                        last_seen: Instant::now(),
+                        worker: CommandWorker::start(Arc::clone(&shared), robot, tx),
+                    }
                 });
                 entry.last_seen = Instant::now();
                 let msg = match parse_datagram(&buf[..n]) {
@@ -575,8 +517,12 @@ async fn udp_loop(
                     other => other,
                 };
                 let replies = match msg {
+                    Ok(Message::Command(c)) => {
+                        entry.worker.submit(entry.peer.client.clone(), c);
+                        vec![]
+                    }
                     Ok(m) => {
-                        let (replies, close) = handle(&shared, &mut entry.peer, m).await;
+                        let (replies, close) = handle(&shared, &mut entry.peer, m);
                         entry.fragmenter.compress = entry.peer.compress;
                         if close {
                             entry.peer.client = None;

@@ -12,8 +12,10 @@ pub const WINDOW: u64 = 4096;
 pub enum Verdict {
     /// New: apply it.
     Apply,
-    /// Seen before; the original outcome's execution time, if it has finished.
-    Duplicate(Option<u64>),
+    /// Seen before and finished; the original's execution time.
+    Duplicate(u64),
+    /// Seen before and still executing: its own ack is on the way, so this gets none.
+    InFlight,
     /// Not applied: why.
     Reject(String),
 }
@@ -35,10 +37,10 @@ pub struct Sessions {
 
 impl Sessions {
     /// Judges `(client, seq)` carrying `command`, and records it if it is to be applied.
-    pub fn judge(&mut self, client: &str, seq: u64, command: Command) -> Verdict {
+    pub fn judge(&mut self, client: &str, seq: u64, command: Command, now_us: u64) -> Verdict {
         let s = self.by_client.entry(client.to_string()).or_default();
         if let Some(&done) = s.seen.get(&seq) {
-            return Verdict::Duplicate(done);
+            return done.map_or(Verdict::InFlight, Verdict::Duplicate);
         }
         if let Some(h) = s.highest {
             if seq + WINDOW <= h {
@@ -46,10 +48,8 @@ impl Sessions {
             }
             // A motion set-point overtaken by a newer command is stale intent.
             if seq < h && !command.is_discrete() {
-                s.seen.insert(seq, None);
-                return Verdict::Reject(format!(
-                    "stale motion set-point: seq {seq} arrived after seq {h}"
-                ));
+                s.seen.insert(seq, Some(now_us));
+                return Verdict::Reject(format!("stale motion set-point: seq {seq} arrived after seq {h}"));
             }
         }
         s.seen.insert(seq, None);
@@ -61,7 +61,7 @@ impl Sessions {
         Verdict::Apply
     }
 
-    /// Records when an applied command took effect, for later duplicate acks.
+    /// Records when an applied command took effect (or was judged), for later duplicate acks.
     pub fn executed(&mut self, client: &str, seq: u64, executed_at_us: u64) {
         if let Some(s) = self.by_client.get_mut(client)
             && let Some(slot) = s.seen.get_mut(&seq)
@@ -78,22 +78,19 @@ mod tests {
     #[test]
     fn each_seq_applies_once_in_any_order() {
         let mut s = Sessions::default();
-        assert_eq!(s.judge("c", 2, Command::Arm), Verdict::Apply);
+        assert_eq!(s.judge("c", 2, Command::Arm, 0), Verdict::Apply);
         s.executed("c", 2, 100);
-        assert_eq!(s.judge("c", 2, Command::Arm), Verdict::Duplicate(Some(100)));
-        assert_eq!(s.judge("c", 1, Command::TurnLeft), Verdict::Apply); // late but discrete
-        assert_eq!(s.judge("c", 1, Command::TurnLeft), Verdict::Duplicate(None));
-        assert!(matches!(
-            s.judge("c", 0, Command::Forward),
-            Verdict::Reject(_)
-        )); // late motion
-        assert_eq!(s.judge("other", 2, Command::Arm), Verdict::Apply); // per client
+        assert_eq!(s.judge("c", 2, Command::Arm, 0), Verdict::Duplicate(100));
+        assert_eq!(s.judge("c", 1, Command::TurnLeft, 0), Verdict::Apply); // late but discrete
+        assert_eq!(s.judge("c", 1, Command::TurnLeft, 0), Verdict::InFlight);
+        assert!(matches!(s.judge("c", 0, Command::Forward, 0), Verdict::Reject(_))); // late motion
+        assert_eq!(s.judge("other", 2, Command::Arm, 0), Verdict::Apply); // per client
     }
 
     #[test]
     fn very_old_seqs_are_rejected() {
         let mut s = Sessions::default();
-        assert_eq!(s.judge("c", 10_000, Command::Arm), Verdict::Apply);
-        assert!(matches!(s.judge("c", 1, Command::Arm), Verdict::Reject(_)));
+        assert_eq!(s.judge("c", 10_000, Command::Arm, 0), Verdict::Apply);
+        assert!(matches!(s.judge("c", 1, Command::Arm, 0), Verdict::Reject(_)));
     }
 }

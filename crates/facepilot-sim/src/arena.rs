@@ -74,40 +74,13 @@ impl Arena {
         Self {
             half: 5.0,
             obstacles: vec![
-                Block {
-                    x: 1.5,
-                    y: 1.5,
-                    hx: 0.4,
-                    hy: 0.4,
-                    height: 0.5,
-                },
-                Block {
-                    x: -2.0,
-                    y: 2.5,
-                    hx: 0.8,
-                    hy: 0.2,
-                    height: 0.5,
-                },
+                Block { x: 1.5, y: 1.5, hx: 0.4, hy: 0.4, height: 0.5 },
+                Block { x: -2.0, y: 2.5, hx: 0.8, hy: 0.2, height: 0.5 },
             ],
             objects: vec![
-                ObjectSpec {
-                    name: "parcel".into(),
-                    x: 2.5,
-                    y: -1.0,
-                    half: 0.08,
-                },
-                ObjectSpec {
-                    name: "crate-1".into(),
-                    x: -3.0,
-                    y: -3.0,
-                    half: 0.1,
-                },
-                ObjectSpec {
-                    name: "crate-2".into(),
-                    x: 3.5,
-                    y: 3.5,
-                    half: 0.1,
-                },
+                ObjectSpec { name: "parcel".into(), x: 2.5, y: -1.0, half: 0.08 },
+                ObjectSpec { name: "crate-1".into(), x: -3.0, y: -3.0, half: 0.1 },
+                ObjectSpec { name: "crate-2".into(), x: 3.5, y: 3.5, half: 0.1 },
             ],
             course: None,
         }
@@ -123,16 +96,7 @@ impl Arena {
                 // Driving +x from the start at (-3.5, -1): two gates, then the parcel at
                 // (2.5, -1), carried 4 m back at a bearing of −150° (five right turns) to
                 // the zone.
-                gates: vec![
-                    Gate {
-                        a: (-1.5, -1.6),
-                        b: (-1.5, -0.4),
-                    },
-                    Gate {
-                        a: (0.5, -1.6),
-                        b: (0.5, -0.4),
-                    },
-                ],
+                gates: vec![Gate { a: (-1.5, -1.6), b: (-1.5, -0.4) }, Gate { a: (0.5, -1.6), b: (0.5, -0.4) }],
                 parcel: "parcel".into(),
                 zone: (-1.5, -3.0),
                 zone_radius: 0.7,
@@ -145,10 +109,6 @@ impl Arena {
     /// Start pose of robot `i`: a column at x = −3.5 facing +x.
     pub fn start_pose(&self, i: usize) -> (f32, f32, f32) {
         let y = -1.0 + 1.2 * i as f32;
-        (
-            -3.5,
-            if i == 0 { -1.0 } else { y.min(self.half - 0.5) },
-            0.0,
-        )
+        (-3.5, if i == 0 { -1.0 } else { y.min(self.half - 0.5) }, 0.0)
     }
 }

@@ -20,14 +20,7 @@ pub struct LapTimer {
 impl LapTimer {
     /// A lap not yet started, from `start`.
     pub fn new(course: Course, start: (f32, f32)) -> Self {
-        Self {
-            course,
-            last: start,
-            gates_passed: 0,
-            delivered: false,
-            started_s: None,
-            finished_s: None,
-        }
+        Self { course, last: start, gates_passed: 0, delivered: false, started_s: None, finished_s: None }
     }
 
     /// Starts the clock at the first drive command.
@@ -38,12 +31,7 @@ impl LapTimer {
     }
 
     /// Follows the robot (gate crossings) and the parcel (position, held).
-    pub fn observe_position(
-        &mut self,
-        now_s: f64,
-        p: (f32, f32),
-        parcel: Option<((f32, f32), bool)>,
-    ) {
+    pub fn observe_position(&mut self, now_s: f64, p: (f32, f32), parcel: Option<((f32, f32), bool)>) {
         if self.finished_s.is_some() {
             return;
         }
@@ -55,13 +43,9 @@ impl LapTimer {
         self.last = p;
         if let Some(((x, y), held)) = parcel {
             let (zx, zy) = self.course.zone;
-            self.delivered =
-                !held && ((x - zx).powi(2) + (y - zy).powi(2)).sqrt() <= self.course.zone_radius;
+            self.delivered = !held && ((x - zx).powi(2) + (y - zy).powi(2)).sqrt() <= self.course.zone_radius;
         }
-        if self.started_s.is_some()
-            && self.delivered
-            && self.gates_passed == self.course.gates.len()
-        {
+        if self.started_s.is_some() && self.delivered && self.gates_passed == self.course.gates.len() {
             self.finished_s = Some(now_s);
         }
     }
@@ -73,10 +57,7 @@ impl LapTimer {
             gates_passed: self.gates_passed,
             gates_total: self.course.gates.len(),
             delivered: self.delivered,
-            lap_time_s: self
-                .started_s
-                .map(|s| self.finished_s.unwrap_or(s) - s)
-                .filter(|_| self.finished_s.is_some()),
+            lap_time_s: self.started_s.map(|s| self.finished_s.unwrap_or(s) - s).filter(|_| self.finished_s.is_some()),
             finished: self.finished_s.is_some(),
         }
     }
@@ -84,9 +65,7 @@ impl LapTimer {
 
 /// Whether segment p1–p2 crosses segment q1–q2.
 fn segments_cross(p1: (f32, f32), p2: (f32, f32), q1: (f32, f32), q2: (f32, f32)) -> bool {
-    let cross = |a: (f32, f32), b: (f32, f32), c: (f32, f32)| {
-        (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0)
-    };
+    let cross = |a: (f32, f32), b: (f32, f32), c: (f32, f32)| (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0);
     let d1 = cross(q1, q2, p1);
     let d2 = cross(q1, q2, p2);
     let d3 = cross(p1, p2, q1);
@@ -100,23 +79,8 @@ mod tests {
 
     #[test]
     fn crossing() {
-        assert!(segments_cross(
-            (0.0, 0.0),
-            (2.0, 0.0),
-            (1.0, -1.0),
-            (1.0, 1.0)
-        ));
-        assert!(!segments_cross(
-            (0.0, 0.0),
-            (0.5, 0.0),
-            (1.0, -1.0),
-            (1.0, 1.0)
-        ));
-        assert!(!segments_cross(
-            (0.0, 2.0),
-            (2.0, 2.0),
-            (1.0, -1.0),
-            (1.0, 1.0)
-        ));
+        assert!(segments_cross((0.0, 0.0), (2.0, 0.0), (1.0, -1.0), (1.0, 1.0)));
+        assert!(!segments_cross((0.0, 0.0), (0.5, 0.0), (1.0, -1.0), (1.0, 1.0)));
+        assert!(!segments_cross((0.0, 2.0), (2.0, 2.0), (1.0, -1.0), (1.0, 1.0)));
     }
 }

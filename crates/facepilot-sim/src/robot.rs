@@ -72,10 +72,7 @@ impl Controller {
 
     /// Applies a command, or says why it cannot be applied now.
     pub fn apply(&mut self, c: Command, current_yaw: f32) -> Result<Effect, String> {
-        let needs_arm = !matches!(
-            c,
-            Command::Arm | Command::Disarm | Command::Stop | Command::RotateCamera
-        );
+        let needs_arm = !matches!(c, Command::Arm | Command::Disarm | Command::Stop | Command::RotateCamera);
         if needs_arm && !self.armed {
             return Err(if self.stopped {
                 format!("{c} refused: stopped (DIS latched); send ARM first")

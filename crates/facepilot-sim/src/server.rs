@@ -4,9 +4,7 @@
 
 use std::time::{Duration, Instant};
 
-use facepilot_protocol::server::{
-    BackendRequest, Execution, RunningServer, ServeError, ServerConfig, serve,
-};
+use facepilot_protocol::server::{BackendRequest, Execution, RunningServer, ServeError, ServerConfig, serve};
 use facepilot_protocol::{Command, now_us};
 use serde::Serialize;
 use tokio::sync::{broadcast, mpsc, watch};
@@ -62,13 +60,7 @@ pub async fn start(world: World, mut config: ServerConfig) -> Result<SimServer, 
     let (log, _) = broadcast::channel(256);
     let (stop, stop_rx) = broadcast::channel(1);
     let task = tokio::spawn(run(world, rx, state_tx, snap_tx, log.clone(), stop_rx));
-    Ok(SimServer {
-        server,
-        snapshots,
-        log,
-        stop,
-        task,
-    })
+    Ok(SimServer { server, snapshots, log, stop, task })
 }
 
 async fn run(

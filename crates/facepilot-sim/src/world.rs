@@ -38,6 +38,8 @@ struct RobotBody {
     holding: Option<usize>,
     /// Step count at the last command or heartbeat.
     last_alive_step: u64,
+    /// The watchdog halted it during the current silence (it fires once per silence).
+    watchdog_tripped: bool,
     lap: Option<LapTimer>,
 }
 
@@ -98,9 +100,7 @@ impl World {
         let fixed = physics.insert_body(RigidBodyBuilder::fixed());
         let h = arena.half;
         physics.insert_collider(
-            ColliderBuilder::cuboid(h + 1.0, h + 1.0, 0.1)
-                .translation(Vector::new(0.0, 0.0, -0.1))
-                .friction(0.6),
+            ColliderBuilder::cuboid(h + 1.0, h + 1.0, 0.1).translation(Vector::new(0.0, 0.0, -0.1)).friction(0.6),
             Some(fixed),
         );
         for (x, y, hx, hy) in [
@@ -117,8 +117,7 @@ impl World {
         for b in &arena.obstacles {
             let half_z = b.height / 2.0;
             physics.insert_collider(
-                ColliderBuilder::cuboid(b.hx, b.hy, half_z)
-                    .translation(Vector::new(b.x, b.y, half_z)),
+                ColliderBuilder::cuboid(b.hx, b.hy, half_z).translation(Vector::new(b.x, b.y, half_z)),
                 Some(fixed),
             );
         }
@@ -127,19 +126,10 @@ impl World {
             .iter()
             .map(|o| {
                 let (body, _) = physics.insert(
-                    RigidBodyBuilder::dynamic()
-                        .translation(Vector::new(o.x, o.y, o.half))
-                        .linear_damping(0.5),
-                    ColliderBuilder::cuboid(o.half, o.half, o.half)
-                        .density(200.0)
-                        .friction(0.6),
+                    RigidBodyBuilder::dynamic().translation(Vector::new(o.x, o.y, o.half)).linear_damping(0.5),
+                    ColliderBuilder::cuboid(o.half, o.half, o.half).density(200.0).friction(0.6),
                 );
-                ObjectBody {
-                    name: o.name.clone(),
-                    body,
-                    half: o.half,
-                    held_by: None,
-                }
+                ObjectBody { name: o.name.clone(), body, half: o.half, held_by: None }
             })
             .collect();
         let [hx, hy, hz] = ROBOT_HALF;
@@ -167,21 +157,12 @@ impl World {
                     ctl: Controller::new(yaw),
                     holding: None,
                     last_alive_step: 0,
-                    lap: arena
-                        .course
-                        .as_ref()
-                        .map(|c| LapTimer::new(c.clone(), (x, y))),
+                    watchdog_tripped: false,
+                    lap: arena.course.as_ref().map(|c| LapTimer::new(c.clone(), (x, y))),
                 }
             })
             .collect();
-        Self {
-            physics,
-            arena,
-            robots,
-            objects,
-            steps: 0,
-            watchdog_stops: 0,
-        }
+        Self { physics, arena, robots, objects, steps: 0, watchdog_stops: 0 }
     }
 
     /// Simulated seconds since start.
@@ -204,6 +185,7 @@ impl World {
         let now = self.steps;
         if let Some(r) = self.robots.get_mut(i) {
             r.last_alive_step = now;
+            r.watchdog_tripped = false;
         }
     }
 
@@ -214,6 +196,7 @@ impl World {
             return Err(format!("no robot {i}"));
         };
         r.last_alive_step = now;
+        r.watchdog_tripped = false;
         let yaw = yaw_of(&self.physics.bodies[r.body]);
         match r.ctl.apply(c, yaw)? {
             Effect::None => Ok(()),
@@ -226,10 +209,7 @@ impl World {
         let b = &self.physics.bodies[self.robots[i].body];
         let yaw = yaw_of(b);
         let t = b.translation();
-        (
-            Vector::new(t.x + yaw.cos() * ahead, t.y + yaw.sin() * ahead, 0.0),
-            yaw,
-        )
+        (Vector::new(t.x + yaw.cos() * ahead, t.y + yaw.sin() * ahead, 0.0), yaw)
     }
 
     fn pick(&mut self, i: usize) -> Result<(), String> {
@@ -256,8 +236,7 @@ impl World {
         };
         self.objects[k].held_by = Some(i);
         self.robots[i].holding = Some(k);
-        self.physics.bodies[self.objects[k].body]
-            .set_body_type(RigidBodyType::KinematicPositionBased, true);
+        self.physics.bodies[self.objects[k].body].set_body_type(RigidBodyType::KinematicPositionBased, true);
         Ok(())
     }
 
@@ -282,10 +261,11 @@ impl World {
         for i in 0..self.robots.len() {
             let yaw = yaw_of(&self.physics.bodies[self.robots[i].body]);
             let r = &mut self.robots[i];
-            let moving = r.ctl.target_speed() != 0.0 || wrap(r.ctl.target_yaw - yaw).abs() > 1e-3;
+            let moving = r.ctl.target_speed() != 0.0 || (r.ctl.armed && wrap(r.ctl.target_yaw - yaw).abs() > 0.02);
             // Counted in whole steps, so the halt lands exactly on the 500 ms step.
-            if moving && self.steps - r.last_alive_step >= watchdog_steps {
+            if moving && !r.watchdog_tripped && self.steps - r.last_alive_step >= watchdog_steps {
                 let _ = r.ctl.apply(Command::Stop, yaw);
+                r.watchdog_tripped = true;
                 self.watchdog_stops += 1;
             }
             let b = &mut self.physics.bodies[r.body];
@@ -294,15 +274,13 @@ impl World {
             let v = b.linvel();
             let (v_fwd, v_lat) = (v.dot(heading), v.dot(left));
             let m = ROBOT_MASS;
-            let f_fwd =
-                (m * K_SPEED * (r.ctl.target_speed() - v_fwd)).clamp(-m * MAX_ACCEL, m * MAX_ACCEL);
+            let f_fwd = (m * K_SPEED * (r.ctl.target_speed() - v_fwd)).clamp(-m * MAX_ACCEL, m * MAX_ACCEL);
             let f_lat = (-m * K_GRIP * v_lat).clamp(-m * 4.0 * MAX_ACCEL, m * 4.0 * MAX_ACCEL);
             let [hx, hy, _] = ROBOT_HALF;
             let inertia = m * (hx * hx + hy * hy) / 3.0;
             let w = b.angvel().z;
             let target = if r.ctl.armed { r.ctl.target_yaw } else { yaw };
-            let alpha =
-                (K_YAW * wrap(target - yaw) - D_YAW * w).clamp(-MAX_ANG_ACCEL, MAX_ANG_ACCEL);
+            let alpha = (K_YAW * wrap(target - yaw) - D_YAW * w).clamp(-MAX_ANG_ACCEL, MAX_ANG_ACCEL);
             b.reset_forces(true);
             b.reset_torques(true);
             b.add_force(heading * f_fwd + left * f_lat, true);
@@ -316,8 +294,7 @@ impl World {
                 let half = self.objects[k].half;
                 let (p, _) = self.front(i, ROBOT_HALF[0] + half + 0.06);
                 let body = self.objects[k].body;
-                self.physics.bodies[body]
-                    .set_next_kinematic_translation(Vector::new(p.x, p.y, 0.25));
+                self.physics.bodies[body].set_next_kinematic_translation(Vector::new(p.x, p.y, 0.25));
             }
         }
         self.physics.step();
@@ -331,10 +308,7 @@ impl World {
         };
         for i in 0..self.robots.len() {
             let t = self.physics.bodies[self.robots[i].body].translation();
-            let parcel = self.robots[i]
-                .lap
-                .as_ref()
-                .and_then(|l| parcel_at(self, &l.course.parcel));
+            let parcel = self.robots[i].lap.as_ref().and_then(|l| parcel_at(self, &l.course.parcel));
             if let Some(lap) = &mut self.robots[i].lap {
                 lap.observe_position(now, (t.x, t.y), parcel);
             }
@@ -356,11 +330,7 @@ impl World {
         let t = b.translation();
         RobotState {
             robot: r.name.clone(),
-            pose: Pose {
-                x: t.x,
-                y: t.y,
-                yaw: yaw_of(b),
-            },
+            pose: Pose { x: t.x, y: t.y, yaw: yaw_of(b) },
             speed_level: r.ctl.speed_level,
             armed: r.ctl.armed,
             stopped: r.ctl.stopped,
@@ -374,9 +344,7 @@ impl World {
 
     /// Every robot's state.
     pub fn states(&self, t_us: u64) -> Vec<RobotState> {
-        (0..self.robots.len())
-            .map(|i| self.state(i, t_us))
-            .collect()
+        (0..self.robots.len()).map(|i| self.state(i, t_us)).collect()
     }
 
     /// Robot `i`'s forward speed, m/s.

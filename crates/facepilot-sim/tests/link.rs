@@ -17,9 +17,7 @@ async fn sim(robots: usize, config: impl FnOnce(&mut ServerConfig)) -> SimServer
     arena.objects.clear();
     let mut c = ServerConfig::new(names.clone());
     config(&mut c);
-    start(World::new(arena, &names), c)
-        .await
-        .expect("server starts")
+    start(World::new(arena, &names), c).await.expect("server starts")
 }
 
 fn addr(s: &SimServer, robot: usize) -> String {
@@ -35,10 +33,7 @@ struct Raw {
 impl Raw {
     async fn connect(addr: &str) -> Self {
         let (rd, wr) = TcpStream::connect(addr).await.unwrap().into_split();
-        Self {
-            rd: BufReader::new(rd),
-            wr,
-        }
+        Self { rd: BufReader::new(rd), wr }
     }
     async fn send(&mut self, bytes: &[u8]) {
         self.wr.write_all(bytes).await.unwrap();
@@ -47,15 +42,15 @@ impl Raw {
         let mut s = String::new();
         match tokio::time::timeout(Duration::from_secs(5), self.rd.read_line(&mut s)).await {
             Ok(Ok(0)) | Ok(Err(_)) => None,
-            Ok(Ok(_)) => Some(
-                serde_json::from_str(&s)
-                    .unwrap_or_else(|e| panic!("server sent non-JSON {s:?}: {e}")),
-            ),
+            Ok(Ok(_)) => Some(serde_json::from_str(&s).unwrap_or_else(|e| panic!("server sent non-JSON {s:?}: {e}"))),
             Err(_) => panic!("no reply within 5 s"),
         }
     }
     async fn hello(&mut self, client: &str, robot: &str) {
-        self.send(format!("{{\"type\":\"hello\",\"client\":\"{client}\",\"robot\":\"{robot}\",\"protocol\":1}}\n").as_bytes()).await;
+        self.send(
+            format!("{{\"type\":\"hello\",\"client\":\"{client}\",\"robot\":\"{robot}\",\"protocol\":1}}\n").as_bytes(),
+        )
+        .await;
         let w = self.line().await.unwrap();
         assert_eq!(w["type"], "welcome", "{w}");
     }
@@ -91,30 +86,16 @@ for i in range(8):  # heartbeats keep the watchdog fed while it drives
     print(json.dumps(recv()))
     time.sleep(0.1)
 "#;
-    let out = tokio::process::Command::new("python3")
-        .arg("-c")
-        .arg(script)
-        .arg(port.to_string())
-        .output()
-        .await
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "python: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let out =
+        tokio::process::Command::new("python3").arg("-c").arg(script).arg(port.to_string()).output().await.unwrap();
+    assert!(out.status.success(), "python: {}", String::from_utf8_lossy(&out.stderr));
+    let lines: Vec<serde_json::Value> =
+        String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(lines[0]["type"], "welcome");
     for ack in &lines[1..3] {
         assert_eq!(ack["type"], "ack");
         assert_eq!(ack["status"], "executed", "{ack}");
-        let (rx, ex) = (
-            ack["received_at_us"].as_u64().unwrap(),
-            ack["executed_at_us"].as_u64().unwrap(),
-        );
+        let (rx, ex) = (ack["received_at_us"].as_u64().unwrap(), ack["executed_at_us"].as_u64().unwrap());
         assert!(rx <= ex, "received {rx} after executed {ex}");
     }
     assert!(lines[3..].iter().all(|l| l["type"] == "heartbeat_ack"));
@@ -128,10 +109,7 @@ async fn every_bad_input_gets_its_error_and_others_keep_being_served() {
     let s = sim(1, |_| {}).await;
     // A well-behaved client, acked throughout.
     let mut good = Client::start(ClientConfig::new(addr(&s, 0), "good", "r0"));
-    assert!(matches!(
-        good.next_event().await,
-        Some(ClientEvent::Connected(_))
-    ));
+    assert!(matches!(good.next_event().await, Some(ClientEvent::Connected(_))));
 
     let mut raw = Raw::connect(&addr(&s, 0)).await;
     let cases: [(&[u8], &str); 8] = [
@@ -148,43 +126,28 @@ async fn every_bad_input_gets_its_error_and_others_keep_being_served() {
         raw.send(bytes).await;
         let e = raw.line().await.expect("an error reply");
         assert_eq!(e["type"], "error", "{e}");
-        assert_eq!(
-            e["code"],
-            code,
-            "for {:?}: {e}",
-            String::from_utf8_lossy(bytes)
-        );
+        assert_eq!(e["code"], code, "for {:?}: {e}", String::from_utf8_lossy(bytes));
         assert!(!e["message"].as_str().unwrap().is_empty());
     }
     // A flood of garbage: one error per line, and the good client is still acked.
-    let flood: Vec<u8> = (0..2000)
-        .flat_map(|i| format!("garbage {i} {{\n").into_bytes())
-        .collect();
+    let flood: Vec<u8> = (0..2000).flat_map(|i| format!("garbage {i} {{\n").into_bytes()).collect();
     raw.send(&flood).await;
-    let (ack, _) = good
-        .send_and_wait(Command::RotateCamera, Duration::from_secs(2))
-        .await
-        .unwrap();
+    let (ack, _) = good.send_and_wait(Command::RotateCamera, Duration::from_secs(2)).await.unwrap();
     assert_eq!(ack.status, AckStatus::Executed);
     for _ in 0..2000 {
         assert_eq!(raw.line().await.unwrap()["code"], "not_json");
     }
     // A 1 MB line: an oversize error, then the server closes that connection.
-    raw.send(&vec![b'x'; 1 << 20]).await;
+    // (The server may close while the megabyte is still going out: a broken pipe is fine.)
+    let _ = raw.wr.write_all(&vec![b'x'; 1 << 20]).await;
     let e = raw.line().await.unwrap();
     assert_eq!(e["code"], "oversize", "{e}");
-    assert!(
-        raw.line().await.is_none(),
-        "connection should be closed after an oversize frame"
-    );
+    assert!(raw.line().await.is_none(), "connection should be closed after an oversize frame");
     // A truncated line, then a close.
     let mut t = Raw::connect(&addr(&s, 0)).await;
     t.send(b"{\"type\":\"hello\",\"cli").await;
     drop(t);
-    let (ack, _) = good
-        .send_and_wait(Command::RotateCamera, Duration::from_secs(2))
-        .await
-        .unwrap();
+    let (ack, _) = good.send_and_wait(Command::RotateCamera, Duration::from_secs(2)).await.unwrap();
     assert_eq!(ack.status, AckStatus::Executed);
     s.shutdown().await;
 }
@@ -220,10 +183,7 @@ async fn replays_and_reordering_apply_each_command_once() {
     }
     let yaw = last["state"]["camera_yaw"].as_f64().unwrap() as f32;
     let want = facepilot_sim::robot::wrap(4.0 * facepilot_sim::robot::CAMERA_STEP_RAD);
-    assert!(
-        facepilot_sim::robot::wrap(yaw - want).abs() < 1e-4,
-        "camera yaw {yaw}, want {want} (4 steps)"
-    );
+    assert!(facepilot_sim::robot::wrap(yaw - want).abs() < 1e-4, "camera yaw {yaw}, want {want} (4 steps)");
     // A motion set-point older than the newest command is stale, not applied.
     raw.command("replayer", 4, "FWD").await;
     let ack = raw.line().await.unwrap();
@@ -242,17 +202,11 @@ async fn the_client_reconnects_after_the_server_restarts() {
     let s = sim(1, |_| {}).await;
     let port = s.server.ports[0].tcp;
     let mut c = Client::start(ClientConfig::new(addr(&s, 0), "rc", "r0"));
-    assert!(matches!(
-        c.next_event().await,
-        Some(ClientEvent::Connected(_))
-    ));
-    tokio::time::timeout(Duration::from_secs(10), s.shutdown())
-        .await
-        .expect("the server shuts down");
+    assert!(matches!(c.next_event().await, Some(ClientEvent::Connected(_))));
+    tokio::time::timeout(Duration::from_secs(10), s.shutdown()).await.expect("the server shuts down");
     let mut lost = false;
-    while let Some(ev) = tokio::time::timeout(Duration::from_secs(3), c.next_event())
-        .await
-        .expect("events after shutdown")
+    while let Some(ev) =
+        tokio::time::timeout(Duration::from_secs(3), c.next_event()).await.expect("events after shutdown")
     {
         eprintln!("event: {ev:?}");
         if let ClientEvent::LinkLost(_) = ev {
@@ -267,10 +221,7 @@ async fn the_client_reconnects_after_the_server_restarts() {
     let s2 = sim(1, |cfg| cfg.port = port).await;
     let mut connected = false;
     loop {
-        match tokio::time::timeout(Duration::from_secs(5), c.next_event())
-            .await
-            .unwrap()
-        {
+        match tokio::time::timeout(Duration::from_secs(5), c.next_event()).await.unwrap() {
             Some(ClientEvent::Connected(_)) => connected = true,
             Some(ClientEvent::Ack { ack, .. }) if ack.seq == seq => {
                 assert!(connected);
@@ -289,54 +240,27 @@ async fn silence_on_the_link_stops_the_robot_and_dis_stays_latched_across_reconn
     let s = sim(1, |_| {}).await;
     {
         let mut c = Client::start(ClientConfig::new(addr(&s, 0), "w", "r0"));
-        c.send_and_wait(Command::Arm, Duration::from_secs(2))
-            .await
-            .unwrap();
-        c.send_and_wait(Command::Forward, Duration::from_secs(2))
-            .await
-            .unwrap();
+        c.send_and_wait(Command::Arm, Duration::from_secs(2)).await.unwrap();
+        c.send_and_wait(Command::Forward, Duration::from_secs(2)).await.unwrap();
         tokio::time::sleep(Duration::from_millis(400)).await;
         assert!(s.snapshots.borrow().robots[0].last_command == Some(Command::Forward));
     } // the client goes away: no more heartbeats
     tokio::time::sleep(Duration::from_millis(1200)).await;
     let snap = s.snapshots.borrow().clone();
-    assert_eq!(
-        snap.robots[0].last_command,
-        Some(Command::Stop),
-        "the watchdog should have sent STOP"
-    );
+    assert_eq!(snap.robots[0].last_command, Some(Command::Stop), "the watchdog should have sent STOP");
 
     // DIS, disconnect, reconnect as someone else: still latched until ARM.
     {
         let mut c = Client::start(ClientConfig::new(addr(&s, 0), "a", "r0"));
-        c.send_and_wait(Command::Disarm, Duration::from_secs(2))
-            .await
-            .unwrap();
+        c.send_and_wait(Command::Disarm, Duration::from_secs(2)).await.unwrap();
     }
     let mut c = Client::start(ClientConfig::new(addr(&s, 0), "b", "r0"));
-    let (ack, _) = c
-        .send_and_wait(Command::Forward, Duration::from_secs(2))
-        .await
-        .unwrap();
+    let (ack, _) = c.send_and_wait(Command::Forward, Duration::from_secs(2)).await.unwrap();
     assert_eq!(ack.status, AckStatus::Rejected);
     assert!(ack.reason.unwrap().contains("DIS latched"));
     assert!(ack.state.stopped);
-    assert_eq!(
-        c.send_and_wait(Command::Arm, Duration::from_secs(2))
-            .await
-            .unwrap()
-            .0
-            .status,
-        AckStatus::Executed
-    );
-    assert_eq!(
-        c.send_and_wait(Command::Forward, Duration::from_secs(2))
-            .await
-            .unwrap()
-            .0
-            .status,
-        AckStatus::Executed
-    );
+    assert_eq!(c.send_and_wait(Command::Arm, Duration::from_secs(2)).await.unwrap().0.status, AckStatus::Executed);
+    assert_eq!(c.send_and_wait(Command::Forward, Duration::from_secs(2)).await.unwrap().0.status, AckStatus::Executed);
     let world = s.shutdown().await;
     assert_eq!(world.watchdog_stops, 1);
 }
@@ -346,16 +270,12 @@ async fn a_token_is_required_when_set_and_for_any_non_loopback_bind() {
     let names = vec!["r0".to_string()];
     let mut cfg = ServerConfig::new(names.clone());
     cfg.bind = "0.0.0.0".parse().unwrap();
-    let e = start(World::new(Arena::standard(), &names), cfg)
-        .await
-        .err()
-        .expect("refused without a token");
+    let e = start(World::new(Arena::standard(), &names), cfg).await.err().expect("refused without a token");
     assert!(e.to_string().contains("needs a token"), "{e}");
 
     let s = sim(1, |c| c.token = Some("s3cret".into())).await;
     let mut raw = Raw::connect(&addr(&s, 0)).await;
-    raw.send(b"{\"type\":\"hello\",\"client\":\"x\",\"robot\":\"r0\",\"protocol\":1}\n")
-        .await;
+    raw.send(b"{\"type\":\"hello\",\"client\":\"x\",\"robot\":\"r0\",\"protocol\":1}\n").await;
     assert_eq!(raw.line().await.unwrap()["code"], "unauthorized");
     assert!(raw.line().await.is_none(), "closed after a missing token");
     let mut raw = Raw::connect(&addr(&s, 0)).await;
@@ -364,10 +284,7 @@ async fn a_token_is_required_when_set_and_for_any_non_loopback_bind() {
     let mut cfg = ClientConfig::new(addr(&s, 0), "ok", "r0");
     cfg.token = Some("s3cret".into());
     let mut c = Client::start(cfg);
-    assert!(matches!(
-        c.next_event().await,
-        Some(ClientEvent::Connected(_))
-    ));
+    assert!(matches!(c.next_event().await, Some(ClientEvent::Connected(_))));
     s.shutdown().await;
 }
 
@@ -378,30 +295,17 @@ async fn several_robots_over_udp_with_fragmented_replies() {
     let mut cfg = ClientConfig::new(format!("127.0.0.1:{}", s.server.ports[2].tcp), "u", "r2");
     cfg.udp = true;
     let mut c = Client::start(cfg);
-    assert!(matches!(
-        c.next_event().await,
-        Some(ClientEvent::Connected(_))
-    ));
-    let (ack, rtt) = c
-        .send_and_wait(Command::Arm, Duration::from_secs(2))
-        .await
-        .unwrap();
+    assert!(matches!(c.next_event().await, Some(ClientEvent::Connected(_))));
+    let (ack, rtt) = c.send_and_wait(Command::Arm, Duration::from_secs(2)).await.unwrap();
     assert_eq!(ack.status, AckStatus::Executed);
     assert_eq!(ack.state.robot, "r2");
     assert!(rtt > 0);
     // `robots` from a raw UDP socket: the map of three robots fits in one datagram.
     let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    sock.connect(("127.0.0.1", s.server.ports[0].tcp))
-        .await
-        .unwrap();
-    sock.send(Message::Robots(Robots::default()).to_json().as_bytes())
-        .await
-        .unwrap();
+    sock.connect(("127.0.0.1", s.server.ports[0].tcp)).await.unwrap();
+    sock.send(Message::Robots(Robots::default()).to_json().as_bytes()).await.unwrap();
     let mut buf = vec![0u8; 2048];
-    let n = tokio::time::timeout(Duration::from_secs(2), sock.recv(&mut buf))
-        .await
-        .unwrap()
-        .unwrap();
+    let n = tokio::time::timeout(Duration::from_secs(2), sock.recv(&mut buf)).await.unwrap().unwrap();
     match facepilot_protocol::frame::parse_datagram(&buf[..n]).unwrap() {
         Message::Robots(Robots { robots: Some(r) }) => assert_eq!(r.len(), 3),
         other => panic!("{other:?}"),

@@ -31,21 +31,9 @@ fn driving_into_a_wall_stops_at_the_wall() {
     run_alive(&mut w, 12.0);
     let s = w.state(0, 0);
     let wall = w.arena.half - ROBOT_HALF[0];
-    assert!(
-        s.pose.x <= wall + 0.02,
-        "went through the wall: x = {}",
-        s.pose.x
-    );
-    assert!(
-        s.pose.x >= wall - 0.05,
-        "did not reach the wall: x = {}",
-        s.pose.x
-    );
-    assert!(
-        w.speed(0).abs() < 0.05,
-        "still moving at the wall: {}",
-        w.speed(0)
-    );
+    assert!(s.pose.x <= wall + 0.02, "went through the wall: x = {}", s.pose.x);
+    assert!(s.pose.x >= wall - 0.05, "did not reach the wall: x = {}", s.pose.x);
+    assert!(w.speed(0).abs() < 0.05, "still moving at the wall: {}", w.speed(0));
 }
 
 #[test]
@@ -55,16 +43,9 @@ fn it_has_inertia_it_accelerates_and_coasts_to_a_halt() {
     w.execute(0, Command::Forward).unwrap();
     w.step();
     let early = w.speed(0);
-    assert!(
-        early > 0.0 && early < 0.1,
-        "no inertia: {early} m/s after one step"
-    );
+    assert!(early > 0.0 && early < 0.1, "no inertia: {early} m/s after one step");
     run_alive(&mut w, 1.0);
-    assert!(
-        (w.speed(0) - 0.3).abs() < 0.03,
-        "level 1 is 0.3 m/s, got {}",
-        w.speed(0)
-    );
+    assert!((w.speed(0) - 0.3).abs() < 0.03, "level 1 is 0.3 m/s, got {}", w.speed(0));
     w.execute(0, Command::Stop).unwrap();
     w.step();
     assert!(w.speed(0) > 0.2, "stopped instantly");
@@ -92,10 +73,7 @@ fn pick_then_drop_moves_the_object() {
     arena.objects[0].x = -3.0; // parcel 0.5 m ahead of robot 0's start (-3.5, -1)
     arena.objects[0].y = -1.0;
     let mut w = one_robot(arena);
-    assert!(
-        w.execute(0, Command::Pick).is_err(),
-        "picking while disarmed"
-    );
+    assert!(w.execute(0, Command::Pick).is_err(), "picking while disarmed");
     w.execute(0, Command::Arm).unwrap();
     w.execute(0, Command::Pick).unwrap();
     assert_eq!(w.state(0, 0).holding.as_deref(), Some("parcel"));
@@ -108,17 +86,8 @@ fn pick_then_drop_moves_the_object() {
     run_alive(&mut w, 1.0);
     let after = &w.snapshot(0).objects[0];
     assert!(!after.held);
-    assert!(
-        after.position[0] - before[0] > 0.7,
-        "parcel moved {:?} → {:?}",
-        before,
-        after.position
-    );
-    assert!(
-        after.position[2] < 0.1,
-        "parcel is back on the floor: {:?}",
-        after.position
-    );
+    assert!(after.position[0] - before[0] > 0.7, "parcel moved {:?} → {:?}", before, after.position);
+    assert!(after.position[2] < 0.1, "parcel is back on the floor: {:?}", after.position);
     assert!(w.execute(0, Command::Drop).is_err(), "dropping nothing");
 }
 
@@ -144,16 +113,8 @@ fn silence_stops_a_driving_robot_within_the_watchdog_time() {
         }
     }
     let t = stopped_at.expect("the watchdog never stopped the robot");
-    assert!(
-        t - last_command <= WATCHDOG_S + 1.0 / STEP_HZ + 1e-9,
-        "stopped after {} s",
-        t - last_command
-    );
-    assert!(
-        t - last_command >= WATCHDOG_S - 1e-9,
-        "stopped early, after {} s",
-        t - last_command
-    );
+    assert!(t - last_command <= WATCHDOG_S + 1.0 / STEP_HZ + 1e-9, "stopped after {} s", t - last_command);
+    assert!(t - last_command >= WATCHDOG_S - 1e-9, "stopped early, after {} s", t - last_command);
     assert!(w.speed(0).abs() < 0.01);
     assert_eq!(w.watchdog_stops, 1);
 }

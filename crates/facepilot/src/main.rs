@@ -18,8 +18,14 @@ enum Command {
     Info(cmd::info::InfoArgs),
     /// Run the GBA network on a clip stored as .npy (B, T, 3, S, S) f32, already normalised.
     Predict(cmd::predict::PredictArgs),
-    /// Benchmarks (model).
+    /// Benchmarks: the model, the command link, the simulator.
     Bench(cmd::bench::BenchArgs),
+    /// The robot simulator, one TCP (and UDP) port per robot.
+    Sim(cmd::sim::SimArgs),
+    /// Send one-shot commands to a robot and print the acks as JSON.
+    Send(cmd::send::SendArgs),
+    /// Drive a robot: from the keyboard (--keyboard).
+    Control(cmd::control::ControlArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -28,6 +34,9 @@ fn main() -> std::process::ExitCode {
         Command::Info(a) => cmd::info::run(a),
         Command::Predict(a) => cmd::predict::run(a),
         Command::Bench(a) => cmd::bench::run(a),
+        Command::Sim(a) => cmd::sim::run(a),
+        Command::Send(a) => cmd::send::run(a),
+        Command::Control(a) => cmd::control::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

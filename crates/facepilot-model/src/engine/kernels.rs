@@ -46,11 +46,7 @@ impl Conv {
         let (ho, wo) = (self.out_size(h), self.out_size(w));
         debug_assert_eq!(x.len(), self.cin * h * w);
         debug_assert_eq!(out.len(), self.cout * ho * wo);
-        let per_out = if self.depthwise {
-            self.k * self.k
-        } else {
-            self.cin * self.k * self.k
-        };
+        let per_out = if self.depthwise { self.k * self.k } else { self.cin * self.k * self.k };
         let cols;
         let src = if !self.depthwise && (self.k > 1 || self.stride > 1) {
             cols = im2col(x, self.cin, h, w, self.k, self.stride);
@@ -62,8 +58,7 @@ impl Conv {
         match pool {
             Some(pool) if self.cout * per_out * plane >= PARALLEL_MACS => {
                 let per_block = self.cout.div_ceil(pool.width());
-                let blocks: Vec<Mutex<&mut [f32]>> =
-                    out.chunks_mut(per_block * plane).map(Mutex::new).collect();
+                let blocks: Vec<Mutex<&mut [f32]>> = out.chunks_mut(per_block * plane).map(Mutex::new).collect();
                 pool.run(&|i| {
                     if let Some(block) = blocks.get(i) {
                         let mut o = block.lock().unwrap_or_else(|e| e.into_inner());
@@ -87,42 +82,17 @@ impl Conv {
             for (i, o) in out.chunks_exact_mut(ho * wo).enumerate() {
                 let ch = c0 + i;
                 let plane = &src[ch * h * w..(ch + 1) * h * w];
-                depthwise_plane(
-                    plane,
-                    h,
-                    w,
-                    &self.weight[ch * kk..(ch + 1) * kk],
-                    bias[i],
-                    self,
-                    o,
-                    &mut scratch,
-                );
+                depthwise_plane(plane, h, w, &self.weight[ch * kk..(ch + 1) * kk], bias[i], self, o, &mut scratch);
             }
         } else {
             let cin = self.cin * self.k * self.k;
-            pointwise(
-                src,
-                ho * wo,
-                cin,
-                &self.weight[c0 * cin..c1 * cin],
-                bias,
-                self.relu,
-                out,
-            );
+            pointwise(src, ho * wo, cin, &self.weight[c0 * cin..c1 * cin], bias, self.relu, out);
         }
     }
 }
 
 /// `out[cout, n] = W[cout, cin] · x[cin, n] + b` (then ReLU), by gemm on one thread.
-fn pointwise(
-    x: &[f32],
-    n: usize,
-    cin: usize,
-    weight: &[f32],
-    bias: &[f32],
-    relu_after: bool,
-    out: &mut [f32],
-) {
+fn pointwise(x: &[f32], n: usize, cin: usize, weight: &[f32], bias: &[f32], relu_after: bool, out: &mut [f32]) {
     let cout = bias.len();
     debug_assert_eq!(weight.len(), cout * cin);
     debug_assert_eq!(x.len(), cin * n);
@@ -367,9 +337,7 @@ pub fn relu(x: &mut [f32]) {
 /// `y = W x + b` for one vector; `W` is `[out, in]`.
 pub fn matvec(w: &[f32], b: Option<&[f32]>, x: &[f32], out: usize) -> Vec<f32> {
     let n = x.len();
-    (0..out)
-        .map(|o| dot(&w[o * n..(o + 1) * n], x) + b.map_or(0.0, |b| b[o]))
-        .collect()
+    (0..out).map(|o| dot(&w[o * n..(o + 1) * n], x) + b.map_or(0.0, |b| b[o])).collect()
 }
 
 /// Dot product with AVX2/FMA where the CPU has them.
@@ -394,12 +362,7 @@ fn dot_avx2(a: &[f32], b: &[f32]) -> f32 {
 fn dot_body(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; 16];
     let (ca, cb) = (a.chunks_exact(16), b.chunks_exact(16));
-    let tail: f32 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
+    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
     for (x, y) in ca.zip(cb) {
         for i in 0..16 {
             acc[i] = x[i].mul_add(y[i], acc[i]);
@@ -410,7 +373,5 @@ fn dot_body(a: &[f32], b: &[f32]) -> f32 {
 
 /// Mean of each `n`-long channel.
 pub fn channel_means(x: &[f32], n: usize) -> Vec<f32> {
-    x.chunks_exact(n)
-        .map(|c| c.iter().sum::<f32>() / n as f32)
-        .collect()
+    x.chunks_exact(n).map(|c| c.iter().sum::<f32>() / n as f32).collect()
 }

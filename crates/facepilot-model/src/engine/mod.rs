@@ -19,10 +19,7 @@ use pool::SpinPool;
 use std::sync::Arc;
 
 fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data()
-        .convert::<f32>()
-        .try_into_vec()
-        .unwrap_or_default()
+    t.into_data().convert::<f32>().try_into_vec().unwrap_or_default()
 }
 
 impl Conv {
@@ -31,12 +28,7 @@ impl Conv {
         let [cout, cin_g, k, _] = m.conv.weight.dims();
         let depthwise = m.conv.groups > 1;
         let cin = cin_g * m.conv.groups;
-        let bias = m
-            .conv
-            .bias
-            .as_ref()
-            .map(|b| values(b.val()))
-            .unwrap_or_else(|| vec![0.0; cout]);
+        let bias = m.conv.bias.as_ref().map(|b| values(b.val())).unwrap_or_else(|| vec![0.0; cout]);
         Self {
             cin,
             cout,
@@ -59,11 +51,7 @@ struct Ghost {
 
 impl Ghost {
     fn new(m: &GhostModule) -> Self {
-        Self {
-            primary: Conv::from_folded(&m.primary),
-            cheap: Conv::from_folded(&m.cheap),
-            out_chs: m.out_chs,
-        }
+        Self { primary: Conv::from_folded(&m.primary), cheap: Conv::from_folded(&m.cheap), out_chs: m.out_chs }
     }
 
     /// `cat(primary(x), cheap(primary(x)))[:out_chs]`, written into one buffer.
@@ -121,38 +109,19 @@ impl Block {
                 let [rd, chs, _, _] = se.reduce.weight.dims();
                 Se {
                     reduce_w: values(se.reduce.weight.val()),
-                    reduce_b: se
-                        .reduce
-                        .bias
-                        .as_ref()
-                        .map(|b| values(b.val()))
-                        .unwrap_or(vec![0.0; rd]),
+                    reduce_b: se.reduce.bias.as_ref().map(|b| values(b.val())).unwrap_or(vec![0.0; rd]),
                     expand_w: values(se.expand.weight.val()),
-                    expand_b: se
-                        .expand
-                        .bias
-                        .as_ref()
-                        .map(|b| values(b.val()))
-                        .unwrap_or(vec![0.0; chs]),
+                    expand_b: se.expand.bias.as_ref().map(|b| values(b.val())).unwrap_or(vec![0.0; chs]),
                     rd,
                     chs,
                 }
             }),
             ghost2: Ghost::new(&b.ghost2),
-            shortcut: b
-                .shortcut
-                .as_ref()
-                .map(|s| (Conv::from_folded(&s.dw), Conv::from_folded(&s.pw))),
+            shortcut: b.shortcut.as_ref().map(|s| (Conv::from_folded(&s.dw), Conv::from_folded(&s.pw))),
         }
     }
 
-    fn run(
-        &self,
-        x: &[f32],
-        h: usize,
-        w: usize,
-        pool: Option<&SpinPool>,
-    ) -> (Vec<f32>, usize, usize) {
+    fn run(&self, x: &[f32], h: usize, w: usize, pool: Option<&SpinPool>) -> (Vec<f32>, usize, usize) {
         let mut y = self.ghost1.run(x, h, w, pool);
         let (mut hh, mut ww) = (h, w);
         if let Some(dw) = &self.conv_dw {
@@ -198,11 +167,7 @@ pub struct FrameEngine {
 impl FrameEngine {
     /// Builds the engine from a network (folding a copy of it if needed).
     pub fn new(net: &Gba) -> Self {
-        let folded = if net.backbone.stem.bn.is_some() {
-            net.clone().fold()
-        } else {
-            net.clone()
-        };
+        let folded = if net.backbone.stem.bn.is_some() { net.clone().fold() } else { net.clone() };
         let bb = &folded.backbone;
         let (proj_in, proj_dim) = folded.proj.dims();
         debug_assert_eq!(proj_in, bb.head.conv.weight.dims()[0]);
@@ -211,20 +176,9 @@ impl FrameEngine {
             blocks: bb.stages.iter().flatten().map(Block::new).collect(),
             head: Conv::from_folded(&bb.head),
             spatial_w: values(folded.spatial_attn.conv.weight.val()),
-            spatial_b: folded
-                .spatial_attn
-                .conv
-                .bias
-                .as_ref()
-                .map(|b| values(b.val())[0])
-                .unwrap_or(0.0),
+            spatial_b: folded.spatial_attn.conv.bias.as_ref().map(|b| values(b.val())[0]).unwrap_or(0.0),
             proj_w: values(folded.proj.weight.val()),
-            proj_b: folded
-                .proj
-                .bias
-                .as_ref()
-                .map(|b| values(b.val()))
-                .unwrap_or(vec![0.0; proj_dim]),
+            proj_b: folded.proj.bias.as_ref().map(|b| values(b.val())).unwrap_or(vec![0.0; proj_dim]),
             proj_dim,
             pool: None,
         }
@@ -247,12 +201,7 @@ impl FrameEngine {
         self.feature_map_with(frame, s, self.pool.as_deref())
     }
 
-    fn feature_map_with(
-        &self,
-        frame: &[f32],
-        s: usize,
-        pool: Option<&SpinPool>,
-    ) -> (Vec<f32>, usize, usize) {
+    fn feature_map_with(&self, frame: &[f32], s: usize, pool: Option<&SpinPool>) -> (Vec<f32>, usize, usize) {
         let (h, w) = (self.stem.out_size(s), self.stem.out_size(s));
         let mut x = vec![0.0f32; self.stem.cout * h * w];
         self.stem.run(frame, s, s, &mut x, pool);
@@ -279,10 +228,8 @@ impl FrameEngine {
             a.iter_mut().zip(plane).for_each(|(acc, v)| *acc += wc * v);
         }
         a.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-*v).exp()));
-        let pooled: Vec<f32> = f
-            .chunks_exact(n)
-            .map(|plane| plane.iter().zip(&a).map(|(v, w)| v * w).sum::<f32>() / n as f32)
-            .collect();
+        let pooled: Vec<f32> =
+            f.chunks_exact(n).map(|plane| plane.iter().zip(&a).map(|(v, w)| v * w).sum::<f32>() / n as f32).collect();
         matvec(&self.proj_w, Some(&self.proj_b), &pooled, self.proj_dim)
     }
 
@@ -293,11 +240,7 @@ impl FrameEngine {
         if n == 1 {
             return self.frame(&frames[..per], s);
         }
-        frames
-            .par_chunks_exact(per)
-            .take(n)
-            .flat_map_iter(|f| self.frame_with(f, s, None))
-            .collect()
+        frames.par_chunks_exact(per).take(n).flat_map_iter(|f| self.frame_with(f, s, None)).collect()
     }
 
     /// [`Gba::frame_features`] on tensors: `[N, 3, S, S]` → `[N, P]`.
@@ -321,10 +264,7 @@ pub struct FastGba {
 impl FastGba {
     /// Prepares `net` for inference.
     pub fn new(net: &Gba) -> Self {
-        Self {
-            engine: FrameEngine::new(net),
-            net: net.clone().fold(),
-        }
+        Self { engine: FrameEngine::new(net), net: net.clone().fold() }
     }
 
     /// Lets a single frame use `threads` threads.
@@ -337,7 +277,6 @@ impl FastGba {
     pub fn forward(&self, clip: Tensor<5>) -> Tensor<2> {
         let [b, t, c, h, w] = clip.dims();
         let feats = self.engine.frame_features(clip.reshape([b * t, c, h, w]));
-        self.net
-            .classify(feats.reshape([b, t, self.engine.feature_dim()]))
+        self.net.classify(feats.reshape([b, t, self.engine.feature_dim()]))
     }
 }

@@ -95,10 +95,7 @@ impl SpinPool {
         while s.pending.load(Ordering::Acquire) > 0 {
             std::hint::spin_loop();
         }
-        assert!(
-            !s.panicked.load(Ordering::Relaxed),
-            "an engine helper thread panicked"
-        );
+        assert!(!s.panicked.load(Ordering::Relaxed), "an engine helper thread panicked");
     }
 }
 
@@ -131,8 +128,7 @@ fn helper(s: &Shared, index: usize) {
         // SAFETY: the caller published this job before bumping the epoch and keeps it alive
         // until `pending` reaches 0.
         let job = unsafe { (*s.job.get()).expect("a published job") };
-        let ok =
-            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| unsafe { (*job)(index) }));
+        let ok = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| unsafe { (*job)(index) }));
         if ok.is_err() {
             s.panicked.store(true, Ordering::Relaxed);
         }

@@ -26,6 +26,33 @@ pub struct BenchArgs {
 enum BenchWhat {
     /// The GBA network at batch 1: per-frame features, a clip, classify alone.
     Model(ModelBench),
+    /// The command link on loopback: round trip p50/p99 and commands per second.
+    Link(LinkBench),
+    /// The simulator headless with N robots driving: speed as a multiple of real time.
+    Sim(SimBench),
+}
+
+#[derive(Args, Debug)]
+struct LinkBench {
+    /// Sequential commands timed for the round trip.
+    #[arg(long, default_value_t = 2000)]
+    commands: usize,
+    /// Commands in flight at once for the throughput run.
+    #[arg(long, default_value_t = 20000)]
+    burst: usize,
+    /// UDP instead of TCP.
+    #[arg(long)]
+    udp: bool,
+}
+
+#[derive(Args, Debug)]
+struct SimBench {
+    /// Robots driving around.
+    #[arg(long, default_value_t = 4)]
+    robots: usize,
+    /// Simulated seconds.
+    #[arg(long, default_value_t = 60.0)]
+    seconds: f64,
 }
 
 #[derive(Args, Debug)]
@@ -65,17 +92,8 @@ fn time(case: &str, runs: usize, warmup: usize, mut f: impl FnMut()) -> Timing {
         })
         .collect();
     ms.sort_by(f64::total_cmp);
-    let median = if ms.len() % 2 == 1 {
-        ms[ms.len() / 2]
-    } else {
-        (ms[ms.len() / 2 - 1] + ms[ms.len() / 2]) / 2.0
-    };
-    Timing {
-        case: case.into(),
-        median_ms: median,
-        p90_ms: ms[(0.9 * (ms.len() - 1) as f64) as usize],
-        runs: ms.len(),
-    }
+    let median = if ms.len() % 2 == 1 { ms[ms.len() / 2] } else { (ms[ms.len() / 2 - 1] + ms[ms.len() / 2]) / 2.0 };
+    Timing { case: case.into(), median_ms: median, p90_ms: ms[(0.9 * (ms.len() - 1) as f64) as usize], runs: ms.len() }
 }
 
 /// Runs `facepilot bench`.
@@ -83,6 +101,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
     a.common.apply();
     match a.what {
         BenchWhat::Model(m) => bench_model(m, &a.common),
+        BenchWhat::Link(l) => bench_link(l, &a.common),
+        BenchWhat::Sim(b) => bench_sim(b, &a.common),
     }
 }
 
@@ -109,12 +129,8 @@ fn bench_model(m: ModelBench, common: &Common) -> Result<()> {
             })
             .collect()
     };
-    let t4 = |s: usize| {
-        Tensor::<4>::from_data(
-            burn::tensor::TensorData::new(rand(vec![1, 3, s, s]), [1, 3, s, s]),
-            &device,
-        )
-    };
+    let t4 =
+        |s: usize| Tensor::<4>::from_data(burn::tensor::TensorData::new(rand(vec![1, 3, s, s]), [1, 3, s, s]), &device);
     let fast = FastGba::new(&net).with_threads(common.threads);
     let mut timings = Vec::new();
     for s in [112usize, 224] {
@@ -124,22 +140,12 @@ fn bench_model(m: ModelBench, common: &Common) -> Result<()> {
         timings.push(time(&format!("backbone_{s}"), m.runs, m.warmup, || {
             let _ = fast.engine.feature_map(&frame, s);
         }));
-        timings.push(time(
-            &format!("frame_features_{s}"),
-            m.runs,
-            m.warmup,
-            || {
-                let _ = fast.engine.frames(&frame, 1, s);
-            },
-        ));
-        timings.push(time(
-            &format!("burn_frame_features_{s}"),
-            m.runs,
-            m.warmup,
-            || {
-                let _ = net.frame_features(x.clone()).into_data();
-            },
-        ));
+        timings.push(time(&format!("frame_features_{s}"), m.runs, m.warmup, || {
+            let _ = fast.engine.frames(&frame, 1, s);
+        }));
+        timings.push(time(&format!("burn_frame_features_{s}"), m.runs, m.warmup, || {
+            let _ = net.frame_features(x.clone()).into_data();
+        }));
     }
     say("timing a 112×112 T = 8 clip …");
     let clip = Tensor::<5>::from_data(
@@ -153,10 +159,7 @@ fn bench_model(m: ModelBench, common: &Common) -> Result<()> {
         let _ = net.forward(clip.clone()).into_data();
     }));
     say("timing classify alone …");
-    let feats = Tensor::<3>::from_data(
-        burn::tensor::TensorData::new(rand(vec![1, 8, 256]), [1, 8, 256]),
-        &device,
-    );
+    let feats = Tensor::<3>::from_data(burn::tensor::TensorData::new(rand(vec![1, 8, 256]), [1, 8, 256]), &device);
     timings.push(time("classify_T8", m.runs, m.warmup, || {
         let _ = net.classify(feats.clone()).into_data();
     }));
@@ -165,12 +168,7 @@ fn bench_model(m: ModelBench, common: &Common) -> Result<()> {
         None
     } else {
         say("timing ONNX Runtime (anchor) …");
-        Some(run_ort(
-            &PathBuf::from(&m.ort),
-            common.threads,
-            m.runs,
-            m.warmup,
-        ))
+        Some(run_ort(&PathBuf::from(&m.ort), common.threads, m.runs, m.warmup))
     };
     let ort_ok = ort.as_ref().and_then(|r| r.as_ref().ok());
     let ratio = |ours: &str, theirs: &str| -> Option<f64> {
@@ -210,10 +208,7 @@ fn bench_model(m: ModelBench, common: &Common) -> Result<()> {
         Some(Ok(r)) => {
             println!("\nONNX Runtime (same run)");
             for (k, v) in r.as_object().into_iter().flatten() {
-                let med = v
-                    .get("median_ms")
-                    .and_then(|x| x.as_f64())
-                    .unwrap_or(f64::NAN);
+                let med = v.get("median_ms").and_then(|x| x.as_f64()).unwrap_or(f64::NAN);
                 println!("{k:<22} {med:>10.2}");
             }
             println!("\nours / ONNX Runtime (median)");
@@ -228,17 +223,8 @@ fn bench_model(m: ModelBench, common: &Common) -> Result<()> {
 }
 
 /// Runs the ONNX Runtime anchor script and returns its JSON.
-fn run_ort(
-    script: &PathBuf,
-    threads: usize,
-    runs: usize,
-    warmup: usize,
-) -> Result<serde_json::Value> {
-    anyhow::ensure!(
-        script.is_file(),
-        "{} not found (pass --ort PATH or --ort none)",
-        script.display()
-    );
+fn run_ort(script: &PathBuf, threads: usize, runs: usize, warmup: usize) -> Result<serde_json::Value> {
+    anyhow::ensure!(script.is_file(), "{} not found (pass --ort PATH or --ort none)", script.display());
     let out = std::process::Command::new("python3")
         .arg(script)
         .args([
@@ -256,16 +242,138 @@ fn run_ort(
         out.status.success(),
         "{} failed (pip install onnxruntime numpy?): {}",
         script.display(),
-        String::from_utf8_lossy(&out.stderr)
-            .lines()
-            .last()
-            .unwrap_or("")
+        String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("")
     );
     let text = String::from_utf8_lossy(&out.stdout);
-    let line = text
-        .lines()
-        .rev()
-        .find(|l| l.trim_start().starts_with('{'))
-        .unwrap_or("");
+    let line = text.lines().rev().find(|l| l.trim_start().starts_with('{')).unwrap_or("");
     serde_json::from_str(line).with_context(|| format!("parsing the anchor's output: {text}"))
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+fn bench_link(l: LinkBench, common: &Common) -> Result<()> {
+    use facepilot_protocol::server::ServerConfig;
+    use facepilot_protocol::{Client, ClientConfig, ClientEvent, Command};
+    use facepilot_sim::{Arena, World};
+    use std::time::Duration;
+    super::runtime()?.block_on(async {
+        let names = vec!["r0".to_string()];
+        let mut cfg = ServerConfig::new(names.clone());
+        cfg.udp = l.udp;
+        let sim = facepilot_sim::server::start(World::new(Arena::standard(), &names), cfg).await?;
+        let mut cc = ClientConfig::new(format!("127.0.0.1:{}", sim.server.ports[0].tcp), "bench", "r0");
+        cc.udp = l.udp;
+        cc.resend_after = Duration::from_millis(500); // re-sends only for real losses
+        let mut client = Client::start(cc);
+        while !matches!(client.next_event().await, Some(ClientEvent::Connected(_))) {}
+        // Round trip: one command at a time (RC is accepted armed or not), as the client
+        // measures it (sent → ack).
+        let mut rt = Vec::with_capacity(l.commands);
+        for _ in 0..l.commands {
+            client.send(Command::RotateCamera, None, None);
+            loop {
+                match client.next_event().await {
+                    Some(ClientEvent::Ack { round_trip_us, .. }) => {
+                        rt.push(round_trip_us as f64 / 1e3);
+                        break;
+                    }
+                    Some(_) => {}
+                    None => anyhow::bail!("client stopped"),
+                }
+            }
+        }
+        rt.sort_by(f64::total_cmp);
+        // Throughput: a burst in flight, until every ack is back.
+        // A window bounds what is in flight: a UDP burst larger than the socket buffers would
+        // measure drops, not the link.
+        let window = if l.udp { 64 } else { l.burst };
+        let t0 = Instant::now();
+        let (mut sent, mut acked, mut dropped) = (0, 0, 0);
+        while acked + dropped < l.burst {
+            while sent < l.burst && sent - acked - dropped < window {
+                client.send(Command::RotateCamera, None, None);
+                sent += 1;
+            }
+            match tokio::time::timeout(Duration::from_secs(30), client.next_event()).await {
+                Ok(Some(ClientEvent::Ack { .. })) => acked += 1,
+                Ok(Some(ClientEvent::Dropped { .. })) => dropped += 1,
+                Ok(Some(_)) => {}
+                _ => anyhow::bail!("only {acked} of {} acks came back", l.burst),
+            }
+        }
+        let per_s = l.burst as f64 / t0.elapsed().as_secs_f64();
+        drop(client);
+        sim.shutdown().await;
+        let (p50, p99) = (percentile(&rt, 0.5), percentile(&rt, 0.99));
+        if common.json {
+            println!(
+                "{}",
+                serde_json::json!({
+                    "transport": if l.udp { "udp" } else { "tcp" },
+                    "round_trip_ms": {"p50": p50, "p99": p99, "samples": rt.len()},
+                    "commands_per_s": per_s,
+                    "lost": dropped,
+                })
+            );
+        } else {
+            println!(
+                "command link on loopback ({}), {} sequential + {} in flight",
+                if l.udp { "UDP" } else { "TCP" },
+                l.commands,
+                l.burst
+            );
+            println!("round trip (sent → ack)  p50 {p50:.3} ms   p99 {p99:.3} ms");
+            println!("throughput               {per_s:.0} commands/s ({dropped} given up)");
+        }
+        Ok(())
+    })
+}
+
+fn bench_sim(b: SimBench, common: &Common) -> Result<()> {
+    use facepilot_protocol::Command;
+    use facepilot_sim::{Arena, World};
+    let names: Vec<String> = (0..b.robots).map(|i| format!("r{i}")).collect();
+    let mut world = World::new(Arena::with_course("gates").map_err(anyhow::Error::msg)?, &names);
+    for i in 0..b.robots {
+        world.execute(i, Command::Arm).map_err(anyhow::Error::msg)?;
+        world.execute(i, Command::Forward).map_err(anyhow::Error::msg)?;
+    }
+    let steps = (b.seconds * facepilot_sim::world::STEP_HZ) as usize;
+    let t0 = Instant::now();
+    for s in 0..steps {
+        // Keep them busy: feed the watchdog, and turn now and then so they roam and collide.
+        if s % 12 == 0 {
+            for i in 0..b.robots {
+                world.alive(i);
+            }
+        }
+        if s % 240 == 0 {
+            for i in 0..b.robots {
+                let _ = world.execute(i, if (s / 240 + i) % 2 == 0 { Command::TurnLeft } else { Command::TurnRight });
+            }
+        }
+        world.step();
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    let factor = b.seconds / wall;
+    if common.json {
+        println!(
+            "{}",
+            serde_json::json!({"robots": b.robots, "sim_seconds": b.seconds, "wall_seconds": wall, "real_time_factor": factor, "step_us": wall * 1e6 / steps as f64})
+        );
+    } else {
+        println!(
+            "simulator, {} robots, {} simulated s in {:.3} s: {factor:.0}× real time ({:.1} µs per 120 Hz step)",
+            b.robots,
+            b.seconds,
+            wall,
+            wall * 1e6 / steps as f64
+        );
+    }
+    Ok(())
 }

@@ -28,11 +28,8 @@ pub struct InfoArgs {
 /// Runs `facepilot info`.
 pub fn run(a: InfoArgs) -> Result<()> {
     a.common.apply();
-    let config = GbaConfig::new()
-        .with_width(a.width)
-        .with_num_classes(a.classes)
-        .with_image_size(a.size)
-        .with_frames(a.frames);
+    let config =
+        GbaConfig::new().with_width(a.width).with_num_classes(a.classes).with_image_size(a.size).with_frames(a.frames);
     config.validate().map_err(anyhow::Error::msg)?;
     let net = Gba::new(&config, &facepilot_model::infer::cpu())?;
     let params = ParamCounts::of(&net);
@@ -45,10 +42,7 @@ pub fn run(a: InfoArgs) -> Result<()> {
         println!("{v}");
         return Ok(());
     }
-    println!(
-        "GBA network, width {}, {} classes, {}×{} input, T = {}",
-        a.width, a.classes, a.size, a.size, a.frames
-    );
+    println!("GBA network, width {}, {} classes, {}×{} input, T = {}", a.width, a.classes, a.size, a.size, a.frames);
     println!();
     println!("{:<16} {:>12}", "part", "parameters");
     for (name, n) in [

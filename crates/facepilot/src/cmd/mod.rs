@@ -1,8 +1,11 @@
 //! One module per subcommand, plus the flags they share.
 
 pub mod bench;
+pub mod control;
 pub mod info;
 pub mod predict;
+pub mod send;
+pub mod sim;
 
 use clap::Args;
 
@@ -25,4 +28,36 @@ impl Common {
     pub fn apply(&self) {
         facepilot_model::infer::set_threads(self.threads);
     }
+}
+
+/// How to reach a robot: shared by `send`, `control` and `demo`.
+#[derive(Args, Debug, Clone)]
+pub struct Link {
+    /// The robot's name on the server.
+    #[arg(long, default_value = "r0")]
+    pub robot: String,
+    /// This client's name (sessions and duplicate detection are keyed by it).
+    #[arg(long, default_value = "facepilot")]
+    pub client: String,
+    /// The server's token, when it needs one.
+    #[arg(long, env = "FACEPILOT_TOKEN")]
+    pub token: Option<String>,
+    /// Speak UDP instead of TCP.
+    #[arg(long)]
+    pub udp: bool,
+}
+
+impl Link {
+    /// A client config for `addr`.
+    pub fn config(&self, addr: &str) -> facepilot_protocol::ClientConfig {
+        let mut c = facepilot_protocol::ClientConfig::new(addr, self.client.clone(), self.robot.clone());
+        c.token = self.token.clone();
+        c.udp = self.udp;
+        c
+    }
+}
+
+/// A multi-threaded tokio runtime for the network subcommands.
+pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
 }

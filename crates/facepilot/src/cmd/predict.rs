@@ -26,8 +26,7 @@ pub struct PredictArgs {
 pub fn run(a: PredictArgs) -> Result<()> {
     a.common.apply();
     let device = cpu();
-    let (config, net) = Gba::load(&a.weights, &device)
-        .with_context(|| format!("loading {}", a.weights.display()))?;
+    let (config, net) = Gba::load(&a.weights, &device).with_context(|| format!("loading {}", a.weights.display()))?;
     let clip = NpyArray::read(&a.clip)?;
     let logits = predict(&net.fold(), clip.values, &clip.shape, &device)
         .with_context(|| format!("running on {}", a.clip.display()))?;
@@ -39,10 +38,7 @@ pub fn run(a: PredictArgs) -> Result<()> {
         return Ok(());
     }
     for (b, (l, p)) in logits.iter().zip(&probs).enumerate() {
-        let best = p
-            .iter()
-            .enumerate()
-            .fold(0, |m, (i, &x)| if x > p[m] { i } else { m });
+        let best = p.iter().enumerate().fold(0, |m, (i, &x)| if x > p[m] { i } else { m });
         println!("clip {b}: {} ({:.1}%)", classes[best], 100.0 * p[best]);
         for (i, name) in classes.iter().enumerate() {
             println!("  {name:<16} logit {:>9.5}  p {:>7.4}", l[i], p[i]);

@@ -1,0 +1,142 @@
+//! `facepilot control --connect ADDR --keyboard`: teleoperation from the terminal.
+
+use std::io::Write;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use crossterm::event::{Event, EventStream, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
+use crossterm::{cursor, execute, terminal};
+use facepilot_protocol::{AckStatus, Client, ClientEvent, Command};
+
+use super::{Link, runtime};
+
+/// Arguments of `facepilot control`.
+#[derive(Args, Debug)]
+pub struct ControlArgs {
+    /// host:port of the robot's port.
+    #[arg(long)]
+    connect: String,
+    /// Drive from the keyboard.
+    #[arg(long)]
+    keyboard: bool,
+    #[command(flatten)]
+    link: Link,
+}
+
+const HELP: &str = "\
+  ↑/w forward   ↓/s backward   ←/a left   →/d right   space STOP
+  e ARM   x DIS   + or i speed up   p pick   o drop   c camera   q/Esc quit";
+
+/// The key → command map (teleop_twist_keyboard-style: arrows and WASD move, space stops).
+pub fn key_command(key: &KeyEvent) -> Option<Command> {
+    Some(match key.code {
+        KeyCode::Up | KeyCode::Char('w') => Command::Forward,
+        KeyCode::Down | KeyCode::Char('s') => Command::Backward,
+        KeyCode::Left | KeyCode::Char('a') => Command::TurnLeft,
+        KeyCode::Right | KeyCode::Char('d') => Command::TurnRight,
+        KeyCode::Char(' ') | KeyCode::Char('k') => Command::Stop,
+        KeyCode::Char('e') => Command::Arm,
+        KeyCode::Char('x') => Command::Disarm,
+        KeyCode::Char('+') | KeyCode::Char('i') => Command::IncreaseSpeed,
+        KeyCode::Char('p') => Command::Pick,
+        KeyCode::Char('o') => Command::Drop,
+        KeyCode::Char('c') => Command::RotateCamera,
+        _ => return None,
+    })
+}
+
+/// Runs `facepilot control`.
+pub fn run(a: ControlArgs) -> Result<()> {
+    anyhow::ensure!(
+        a.keyboard,
+        "say how to control: --keyboard (the camera loop is `--source`, coming with the recognizer)"
+    );
+    anyhow::ensure!(
+        crossterm::tty::IsTty::is_tty(&std::io::stdin()),
+        "--keyboard needs an interactive terminal (stdin is not a TTY); use `facepilot send` from scripts"
+    );
+    let config = a.link.config(&a.connect);
+    runtime()?.block_on(async move {
+        terminal::enable_raw_mode().context("switching the terminal to raw mode")?;
+        let result = drive(Client::start(config), &a.connect).await;
+        let _ = terminal::disable_raw_mode();
+        println!();
+        result
+    })
+}
+
+struct Screen {
+    link: String,
+    last: String,
+    rtt_ms: Option<f64>,
+    state: String,
+}
+
+impl Screen {
+    fn draw(&self, addr: &str) -> Result<()> {
+        let mut out = std::io::stdout();
+        execute!(out, cursor::MoveToColumn(0), terminal::Clear(terminal::ClearType::FromCursorDown))?;
+        let rtt = self.rtt_ms.map(|r| format!("{r:.2} ms")).unwrap_or("–".into());
+        let text = format!(
+            "facepilot control → {addr}   link: {}   round trip: {rtt}\r\n{}\r\nlast: {}\r\n{HELP}\r\n",
+            self.link, self.state, self.last
+        );
+        out.write_all(text.as_bytes())?;
+        execute!(out, cursor::MoveUp(5))?;
+        out.flush()?;
+        Ok(())
+    }
+}
+
+async fn drive(mut client: Client, addr: &str) -> Result<()> {
+    use futures_lite::StreamExt;
+    let mut keys = EventStream::new();
+    let mut screen = Screen { link: "connecting…".into(), last: "–".into(), rtt_ms: None, state: String::new() };
+    let mut redraw = tokio::time::interval(Duration::from_millis(100));
+    loop {
+        tokio::select! {
+            _ = redraw.tick() => screen.draw(addr)?,
+            key = keys.next() => match key {
+                None => return Ok(()),
+                Some(Err(e)) => return Err(e.into()),
+                Some(Ok(Event::Key(k))) if k.kind == KeyEventKind::Press => {
+                    let quit = matches!(k.code, KeyCode::Char('q') | KeyCode::Esc)
+                        || (k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL));
+                    if quit {
+                        client.send(Command::Stop, None, None);
+                        tokio::time::sleep(Duration::from_millis(100)).await;
+                        return Ok(());
+                    }
+                    if let Some(c) = key_command(&k) {
+                        client.send(c, None, None);
+                        screen.last = format!("{c} sent");
+                    }
+                }
+                Some(Ok(_)) => {}
+            },
+            ev = client.next_event() => match ev {
+                None => return Ok(()),
+                Some(ClientEvent::Connected(w)) => screen.link = format!("up (session {})", w.session),
+                Some(ClientEvent::LinkLost(why)) => screen.link = format!("LOST: {why}"),
+                Some(ClientEvent::Reconnecting { attempt, delay }) => screen.link = format!("reconnecting (attempt {attempt}, in {delay:?})"),
+                Some(ClientEvent::Heartbeat(us)) => screen.rtt_ms = Some(us as f64 / 1e3),
+                Some(ClientEvent::Ack { ack, command, round_trip_us, .. }) => {
+                    let s = &ack.state;
+                    screen.state = format!(
+                        "armed: {}  stopped: {}  speed: {}  holding: {}  pose: ({:.2}, {:.2}) {:.0}°",
+                        s.armed, s.stopped, s.speed_level, s.holding.as_deref().unwrap_or("–"),
+                        s.pose.x, s.pose.y, s.pose.yaw.to_degrees()
+                    );
+                    screen.last = match ack.status {
+                        AckStatus::Executed => format!("{command} executed ({:.2} ms)", round_trip_us as f64 / 1e3),
+                        _ => format!("{command} {:?}: {}", ack.status, ack.reason.unwrap_or_default()),
+                    };
+                }
+                Some(ClientEvent::Dropped { command, reason, .. }) => screen.last = format!("{command} dropped: {reason}"),
+                Some(ClientEvent::ServerError(e)) => screen.last = format!("server error {}: {}", e.code, e.message),
+                Some(ClientEvent::State(_)) => {}
+            },
+        }
+    }
+}

@@ -1,0 +1,88 @@
+//! `facepilot sim`: the simulator on one port per robot, logging each command.
+
+use std::net::IpAddr;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use facepilot_protocol::server::ServerConfig;
+use facepilot_sim::{Arena, World, server::start};
+
+use super::{Common, runtime};
+
+/// Arguments of `facepilot sim`.
+#[derive(Args, Debug)]
+pub struct SimArgs {
+    /// Number of robots (r0, r1, …), one port each.
+    #[arg(long, default_value_t = 1)]
+    robots: usize,
+    /// First port (robot i gets PORT + i); 0 lets the OS choose.
+    #[arg(long, default_value_t = 7700)]
+    port: u16,
+    /// Also serve UDP on the same port numbers.
+    #[arg(long)]
+    udp: bool,
+    /// Address to bind; anything but loopback needs --token.
+    #[arg(long, default_value = "127.0.0.1")]
+    bind: IpAddr,
+    /// Token clients must send in hello.
+    #[arg(long, env = "FACEPILOT_TOKEN")]
+    token: Option<String>,
+    /// Course: gates (two gates and a pick-and-place), or none.
+    #[arg(long, default_value = "gates")]
+    course: String,
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// Runs `facepilot sim`.
+pub fn run(a: SimArgs) -> Result<()> {
+    anyhow::ensure!(a.robots >= 1, "--robots must be at least 1");
+    let arena = Arena::with_course(&a.course).map_err(anyhow::Error::msg)?;
+    let names: Vec<String> = (0..a.robots).map(|i| format!("r{i}")).collect();
+    let mut config = ServerConfig::new(names.clone());
+    config.bind = a.bind;
+    config.port = a.port;
+    config.udp = a.udp;
+    config.token = a.token.clone();
+    runtime()?.block_on(async move {
+        let sim = start(World::new(arena, &names), config).await.context("starting the simulator")?;
+        println!("{}", sim.server.ports_json());
+        let mut log = sim.log.subscribe();
+        let until = async {
+            match a.duration {
+                Some(s) => tokio::time::sleep(std::time::Duration::from_secs_f64(s)).await,
+                None => {
+                    let _ = tokio::signal::ctrl_c().await;
+                }
+            }
+        };
+        tokio::pin!(until);
+        loop {
+            tokio::select! {
+                _ = &mut until => break,
+                entry = log.recv() => match entry {
+                    Ok(e) if !a.common.quiet => {
+                        if a.common.json {
+                            println!("{}", serde_json::to_string(&e)?);
+                        } else {
+                            match &e.refused {
+                                None => eprintln!("{} {} executed", e.robot, e.command),
+                                Some(why) => eprintln!("{} {} refused: {why}", e.robot, e.command),
+                            }
+                        }
+                    }
+                    Ok(_) | Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                    Err(_) => break,
+                },
+            }
+        }
+        let world = sim.shutdown().await;
+        if !a.common.quiet {
+            eprintln!("simulated {:.1} s; watchdog stops: {}", world.time_s(), world.watchdog_stops);
+        }
+        Ok(())
+    })
+}

@@ -26,6 +26,8 @@ enum Command {
     Send(cmd::send::SendArgs),
     /// Drive a robot: from the keyboard (--keyboard).
     Control(cmd::control::ControlArgs),
+    /// Serve the link for a microcontroller robot on a serial port.
+    Robot(cmd::robot::RobotArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -37,6 +39,7 @@ fn main() -> std::process::ExitCode {
         Command::Sim(a) => cmd::sim::run(a),
         Command::Send(a) => cmd::send::run(a),
         Command::Control(a) => cmd::control::run(a),
+        Command::Robot(a) => cmd::robot::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

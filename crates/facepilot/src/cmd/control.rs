@@ -76,14 +76,17 @@ struct Screen {
 impl Screen {
     fn draw(&self, addr: &str) -> Result<()> {
         let mut out = std::io::stdout();
-        execute!(out, cursor::MoveToColumn(0), terminal::Clear(terminal::ClearType::FromCursorDown))?;
+        execute!(out, cursor::MoveTo(0, 0), terminal::Clear(terminal::ClearType::All))?;
         let rtt = self.rtt_ms.map(|r| format!("{r:.2} ms")).unwrap_or("–".into());
-        let text = format!(
-            "facepilot control → {addr}   link: {}   round trip: {rtt}\r\n{}\r\nlast: {}\r\n{HELP}\r\n",
-            self.link, self.state, self.last
-        );
-        out.write_all(text.as_bytes())?;
-        execute!(out, cursor::MoveUp(5))?;
+        let lines = [
+            format!("facepilot control → {addr}   link: {}   round trip: {rtt}", self.link),
+            self.state.clone(),
+            format!("last: {}", self.last),
+            String::new(),
+        ];
+        for l in lines.iter().map(String::as_str).chain(HELP.lines()) {
+            write!(out, "{l}\r\n")?;
+        }
         out.flush()?;
         Ok(())
     }

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod control;
 pub mod info;
 pub mod predict;
+pub mod robot;
 pub mod send;
 pub mod sim;
 

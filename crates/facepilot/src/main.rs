@@ -18,6 +18,8 @@ enum Command {
     Info(cmd::info::InfoArgs),
     /// Run the GBA network on a clip stored as .npy (B, T, 3, S, S) f32, already normalised.
     Predict(cmd::predict::PredictArgs),
+    /// Write the synthetic face-gesture data set (FaceGest folder layout).
+    Gen(cmd::generate::GenArgs),
     /// Benchmarks: the model, the command link, the simulator.
     Bench(cmd::bench::BenchArgs),
     /// The robot simulator, one TCP (and UDP) port per robot.
@@ -36,6 +38,7 @@ fn main() -> std::process::ExitCode {
         Command::Info(a) => cmd::info::run(a),
         Command::Predict(a) => cmd::predict::run(a),
         Command::Bench(a) => cmd::bench::run(a),
+        Command::Gen(a) => cmd::generate::run(a),
         Command::Sim(a) => cmd::sim::run(a),
         Command::Send(a) => cmd::send::run(a),
         Command::Control(a) => cmd::control::run(a),

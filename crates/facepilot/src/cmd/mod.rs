@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod control;
+pub mod generate;
 pub mod info;
 pub mod predict;
 pub mod robot;

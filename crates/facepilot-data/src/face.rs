@@ -1,0 +1,119 @@
+//! A synthetic subject (a seeded identity) and the expression it shows in one frame.
+
+use serde::Serialize;
+
+use crate::rng::Rng;
+
+/// What stays the same for a person across clips.
+#[derive(Debug, Clone, Serialize)]
+pub struct Identity {
+    /// Seed it was drawn from.
+    pub seed: u64,
+    /// Face half width (half height is 1).
+    pub face_w: f32,
+    /// How much the face narrows towards the chin.
+    pub chin_taper: f32,
+    /// Skin colour (linear 0–1 RGB).
+    pub skin: [f32; 3],
+    /// Eye height (negative is up), half distance between the eyes, eye half width/height.
+    pub eye_y: f32,
+    /// Half distance between the eyes.
+    pub eye_dx: f32,
+    /// Eye half width.
+    pub eye_w: f32,
+    /// Eye half height when open.
+    pub eye_h: f32,
+    /// Iris colour.
+    pub iris: [f32; 3],
+    /// Brow height above the eye, thickness.
+    pub brow_gap: f32,
+    /// Brow thickness.
+    pub brow_thick: f32,
+    /// Nose length.
+    pub nose_len: f32,
+    /// Mouth height and half width.
+    pub mouth_y: f32,
+    /// Mouth half width.
+    pub mouth_w: f32,
+    /// Lip colour.
+    pub lips: [f32; 3],
+    /// Hair colour and style (0 short, 1 long, 2 very short).
+    pub hair: [f32; 3],
+    /// Hair style.
+    pub hair_style: u8,
+    /// Wears glasses.
+    pub glasses: bool,
+    /// Has a beard.
+    pub beard: bool,
+}
+
+fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
+    [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
+}
+
+impl Identity {
+    /// Draws an identity from a seed.
+    pub fn new(seed: u64) -> Self {
+        let mut r = Rng::new(seed ^ 0x1D);
+        let skin = mix([0.96, 0.80, 0.69], [0.36, 0.22, 0.15], r.unit().powf(1.2));
+        let skin = [skin[0] * r.range(0.95, 1.05), skin[1], skin[2] * r.range(0.93, 1.05)];
+        let hair_palette =
+            [[0.08, 0.06, 0.05], [0.30, 0.18, 0.09], [0.55, 0.38, 0.20], [0.80, 0.68, 0.45], [0.55, 0.55, 0.55]];
+        let iris_palette = [[0.25, 0.15, 0.08], [0.20, 0.35, 0.55], [0.30, 0.45, 0.25], [0.12, 0.08, 0.05]];
+        Self {
+            seed,
+            face_w: r.range(0.70, 0.86),
+            chin_taper: r.range(0.15, 0.35),
+            skin,
+            eye_y: r.range(-0.20, -0.08),
+            eye_dx: r.range(0.28, 0.38),
+            eye_w: r.range(0.11, 0.15),
+            eye_h: r.range(0.055, 0.08),
+            iris: iris_palette[r.below(iris_palette.len())],
+            brow_gap: r.range(0.11, 0.16),
+            brow_thick: r.range(0.022, 0.045),
+            nose_len: r.range(0.16, 0.26),
+            mouth_y: r.range(0.40, 0.50),
+            mouth_w: r.range(0.24, 0.32),
+            lips: mix(skin, [0.65, 0.25, 0.28], r.range(0.45, 0.75)),
+            hair: hair_palette[r.below(hair_palette.len())],
+            hair_style: r.below(3) as u8,
+            glasses: r.chance(0.3),
+            beard: r.chance(0.25),
+        }
+    }
+}
+
+/// One frame's facial state; 0 is relaxed.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Expression {
+    /// Openness of the image-left and image-right eye (1 open, 0 shut).
+    pub eye_open: [f32; 2],
+    /// Cheek raise under each eye (a wink's squint), 0–1.
+    pub cheek_raise: [f32; 2],
+    /// Brows up (raise) 0–1.
+    pub brow_raise: f32,
+    /// Brows down and in (frown) 0–1.
+    pub brow_lower: f32,
+    /// Mouth corners up (+) or down (−), −1–1.
+    pub smile: f32,
+    /// Jaw drop, 0–1.
+    pub mouth_open: f32,
+    /// Cheeks puffed (lower face wider, lips pressed), 0–1.
+    pub puff: f32,
+    /// Upper teeth on the lower lip, 0–1.
+    pub lip_bite: f32,
+    /// Head roll, radians (positive tilts the head towards image-right).
+    pub roll: f32,
+    /// Small head turn (−1–1) and nod (−1–1): shift the features.
+    pub yaw: f32,
+    /// Nod.
+    pub pitch: f32,
+}
+
+impl Expression {
+    /// Relaxed, both eyes open.
+    pub fn neutral() -> Self {
+        Self { eye_open: [1.0, 1.0], ..Default::default() }
+    }
+}

@@ -1,0 +1,339 @@
+//! The face renderer: signed-distance shapes in face coordinates, lit, over a cluttered
+//! background, then sensor noise and blur. 2×2 supersampling keeps edges smooth at 112 px.
+
+use serde::Serialize;
+
+use crate::face::{Expression, Identity};
+use crate::rng::Rng;
+
+/// Lighting of a clip.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Lighting {
+    /// Direction the light comes from, degrees (0 = from image-right, 90 = from above).
+    pub azimuth_deg: f32,
+    /// Overall gain (0.5 dim … 1.4 bright).
+    pub intensity: f32,
+    /// Colour temperature, kelvin.
+    pub kelvin: f32,
+}
+
+impl Lighting {
+    /// A coarse label for per-condition accuracy: dim / normal / bright, warm / neutral / cool.
+    pub fn condition(&self) -> String {
+        let level = if self.intensity < 0.75 {
+            "dim"
+        } else if self.intensity > 1.15 {
+            "bright"
+        } else {
+            "normal"
+        };
+        let tone = if self.kelvin < 4200.0 {
+            "warm"
+        } else if self.kelvin > 6300.0 {
+            "cool"
+        } else {
+            "neutral"
+        };
+        format!("{level}-{tone}")
+    }
+
+    /// RGB multipliers of the colour temperature (a smooth fit of the blackbody locus).
+    fn tint(&self) -> [f32; 3] {
+        let t = ((self.kelvin - 6500.0) / 3500.0).clamp(-1.0, 1.0);
+        [
+            1.0 - 0.25 * t.max(0.0) + 0.12 * (-t).max(0.0),
+            1.0 - 0.05 * t.abs(),
+            1.0 + 0.25 * t.max(0.0) - 0.35 * (-t).max(0.0),
+        ]
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Clutter {
+    Rect { x0: f32, y0: f32, x1: f32, y1: f32, c: [f32; 3] },
+    Disc { x: f32, y: f32, r: f32, c: [f32; 3] },
+}
+
+/// Everything constant over a clip.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// Who.
+    pub identity: Identity,
+    /// Light.
+    pub lighting: Lighting,
+    background: [[f32; 3]; 2],
+    clutter: Vec<Clutter>,
+    /// Face centre (fraction of the image) and half height (fraction of the side).
+    pub center: (f32, f32),
+    /// Face half height, fraction of the side.
+    pub scale: f32,
+    /// Sensor noise standard deviation (0–1 scale).
+    pub noise: f32,
+    /// Box-blur radius in pixels (0 = sharp).
+    pub blur: u8,
+}
+
+impl Scene {
+    /// Draws a scene for `identity` from `rng`.
+    pub fn new(identity: Identity, rng: &mut Rng) -> Self {
+        let lighting = Lighting {
+            azimuth_deg: rng.range(0.0, 360.0),
+            intensity: rng.range(0.5, 1.4),
+            kelvin: rng.range(2800.0, 8000.0),
+        };
+        let bg = |r: &mut Rng| [r.range(0.1, 0.9), r.range(0.1, 0.9), r.range(0.1, 0.9)];
+        let background = [bg(rng), bg(rng)];
+        let clutter = (0..rng.below(7))
+            .map(|_| {
+                let c = bg(rng);
+                if rng.chance(0.5) {
+                    let (x, y) = (rng.unit(), rng.unit());
+                    Clutter::Rect { x0: x, y0: y, x1: x + rng.range(0.05, 0.4), y1: y + rng.range(0.05, 0.4), c }
+                } else {
+                    Clutter::Disc { x: rng.unit(), y: rng.unit(), r: rng.range(0.03, 0.15), c }
+                }
+            })
+            .collect();
+        Self {
+            identity,
+            lighting,
+            background,
+            clutter,
+            center: (0.5 + rng.range(-0.04, 0.04), 0.52 + rng.range(-0.04, 0.04)),
+            scale: rng.range(0.36, 0.43),
+            noise: rng.range(0.0, 0.04),
+            blur: if rng.chance(0.3) { 1 } else { 0 },
+        }
+    }
+
+    fn background_at(&self, x: f32, y: f32) -> [f32; 3] {
+        for c in self.clutter.iter().rev() {
+            match *c {
+                Clutter::Rect { x0, y0, x1, y1, c } if x >= x0 && x <= x1 && y >= y0 && y <= y1 => return c,
+                Clutter::Disc { x: cx, y: cy, r, c } if (x - cx).powi(2) + (y - cy).powi(2) <= r * r => return c,
+                _ => {}
+            }
+        }
+        let [a, b] = self.background;
+        let t = y.clamp(0.0, 1.0);
+        [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
+    }
+
+    /// Renders one `size × size` RGB frame; `shift` moves the head (fraction of the side);
+    /// `frame_seed` seeds the sensor noise.
+    pub fn render(&self, e: &Expression, size: usize, shift: (f32, f32), frame_seed: u64) -> Vec<u8> {
+        let mut img = vec![0f32; size * size * 3];
+        let (cx, cy) = (self.center.0 + shift.0, self.center.1 + shift.1);
+        let (sn, cs) = (-e.roll).sin_cos();
+        let n = size as f32;
+        for py in 0..size {
+            for px in 0..size {
+                let mut acc = [0f32; 3];
+                for (ox, oy) in [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)] {
+                    let (x, y) = ((px as f32 + ox) / n, (py as f32 + oy) / n);
+                    // Face coordinates: origin at the face centre, unit = face half height.
+                    let (dx, dy) = ((x - cx) / self.scale, (y - cy) / self.scale);
+                    let (u, v) = (dx * cs - dy * sn, dx * sn + dy * cs);
+                    let c = self.shade(u, v, e).unwrap_or_else(|| self.background_at(x, y));
+                    for k in 0..3 {
+                        acc[k] += c[k] * 0.25;
+                    }
+                }
+                img[(py * size + px) * 3..][..3].copy_from_slice(&acc);
+            }
+        }
+        // Light colour on everything, then blur and sensor noise.
+        let tint = self.lighting.tint();
+        for p in img.chunks_exact_mut(3) {
+            for k in 0..3 {
+                p[k] *= tint[k] * (0.35 + 0.65 * self.lighting.intensity);
+            }
+        }
+        if self.blur > 0 {
+            img = box_blur(&img, size, self.blur as usize);
+        }
+        let mut rng = Rng::new(frame_seed);
+        img.iter()
+            .map(|&v| {
+                let v = v + self.noise * rng.normal();
+                (v.clamp(0.0, 1.0).powf(1.0 / 2.2) * 255.0 + 0.5) as u8
+            })
+            .collect()
+    }
+
+    /// The colour of the head at face coordinates (u, v), or `None` outside it.
+    fn shade(&self, u: f32, v: f32, e: &Expression) -> Option<[f32; 3]> {
+        let id = &self.identity;
+        // Features move with small head turns and nods.
+        let (fu, fv) = (u - e.yaw * 0.08, v - e.pitch * 0.06);
+        // Face outline: wider low down when the cheeks are puffed, narrower at the chin.
+        let lower = smoothstep(0.0, 0.6, v);
+        let w = id.face_w
+            * (1.0 + 0.30 * e.puff * lower * (1.0 - smoothstep(0.6, 1.0, v)))
+            * (1.0 - id.chin_taper * v.max(0.0).powi(2));
+        let r2 = (u / w).powi(2) + (v / 1.0).powi(2);
+        let hair_r2 = (u / (id.face_w * 1.12)).powi(2) + ((v + 0.12) / 1.05).powi(2);
+        let in_face = r2 <= 1.0;
+        if !in_face {
+            let hair_here = match id.hair_style {
+                0 => hair_r2 <= 1.0 && v < 0.1,
+                1 => {
+                    hair_r2 <= 1.0 || (u.abs() < id.face_w * 1.15 && v < 0.9 && v > -0.2 && u.abs() > id.face_w * 0.85)
+                }
+                _ => hair_r2 <= 1.0 && v < -0.55,
+            };
+            return hair_here.then(|| self.lit(id.hair, u, v, 0.6));
+        }
+        // Hairline over the forehead.
+        if id.hair_style != 2 && v < -0.62 + 0.08 * (u * 3.0).sin() {
+            return Some(self.lit(id.hair, u, v, 0.6));
+        }
+        let mut c = id.skin;
+        // Puffed cheeks: rounder, lighter cheeks.
+        for side in [-1.0f32, 1.0] {
+            let d = ((fu - side * 0.42 * id.face_w / 0.78).powi(2) + (fv - 0.22).powi(2)).sqrt();
+            if e.puff > 0.0 && d < 0.28 {
+                c = mix(c, [1.0, 0.85, 0.8], 0.25 * e.puff * (1.0 - d / 0.28));
+            }
+        }
+        // Beard on the lower face.
+        if id.beard {
+            // Jaw and chin, fading in below the cheeks; the lips stay bare.
+            let around_mouth = (fu / (id.mouth_w * 1.25)).powi(2) + ((fv - id.mouth_y) / 0.09).powi(2) < 1.0;
+            let k = smoothstep(id.mouth_y - 0.2, id.mouth_y - 0.02, fv) * smoothstep(0.9, 0.7, r2.sqrt() * 0.0 + 0.7);
+            if !around_mouth && k > 0.0 {
+                c = mix(c, id.hair, 0.7 * k);
+            }
+        }
+        // Nose: a shaded ridge and nostrils.
+        let nose_tip = id.eye_y + 0.08 + id.nose_len;
+        if fu.abs() < 0.025 && fv > id.eye_y + 0.08 && fv < nose_tip {
+            c = scale(c, 0.88);
+        }
+        for side in [-1.0f32, 1.0] {
+            if (fu - side * 0.05).powi(2) / 0.0012 + (fv - nose_tip).powi(2) / 0.0005 <= 1.0 {
+                c = scale(c, 0.45);
+            }
+        }
+        // Eyes (index 0 = image-left), cheek raise under them, brows above.
+        for (i, side) in [(0usize, -1.0f32), (1, 1.0)] {
+            let ex = side * id.eye_dx;
+            let squint = e.cheek_raise[i];
+            let open = (e.eye_open[i] * (1.0 - 0.7 * squint)).clamp(0.0, 1.0);
+            let (du, dv) = (fu - ex, fv - id.eye_y);
+            let h = id.eye_h * open.max(0.06);
+            if (du / id.eye_w).powi(2) + (dv / h).powi(2) <= 1.0 {
+                if open < 0.15 {
+                    c = scale(id.skin, 0.55); // a shut lid: a dark lash line
+                } else {
+                    c = [0.93, 0.93, 0.9];
+                    let ir = id.eye_h * 0.9;
+                    if (du - e.yaw * 0.02).powi(2) + dv.powi(2) <= ir * ir {
+                        c = id.iris;
+                        if (du - e.yaw * 0.02).powi(2) + dv.powi(2) <= (ir * 0.45).powi(2) {
+                            c = [0.03, 0.03, 0.03];
+                        }
+                    }
+                }
+            } else if (du / (id.eye_w * 1.15)).powi(2) + (dv / (h + 0.02)).powi(2) <= 1.0 {
+                c = scale(id.skin, 0.8); // eyelid rim
+            }
+            // Raised cheek: a bulge with a crease under the eye.
+            if squint > 0.0 {
+                let cd = (du / (id.eye_w * 1.3)).powi(2) + ((dv - id.eye_h - 0.07) / 0.06).powi(2);
+                if cd <= 1.0 {
+                    c = mix(c, scale(id.skin, 0.7), squint * (1.0 - cd) * 0.8);
+                }
+            }
+            // Brow: a thick arc, up when raised, down and in when frowning.
+            let lift = 0.12 * e.brow_raise - 0.06 * e.brow_lower;
+            let inner = -side * du; // > 0 towards the nose
+            let by = id.eye_y - id.brow_gap - lift + 0.05 * e.brow_lower * inner.max(0.0) / id.eye_w
+                - 0.03 * (1.0 - (du / (id.eye_w * 1.3)).powi(2));
+            if du.abs() < id.eye_w * 1.3 && (fv - by).abs() < id.brow_thick {
+                c = scale(id.hair, 0.9);
+            }
+            // Glasses: a ring around each eye and a bridge.
+            if id.glasses {
+                let g = ((du / (id.eye_w * 1.6)).powi(2) + (dv / (id.eye_h * 2.2)).powi(2)).sqrt();
+                if (g - 1.0).abs() < 0.08 {
+                    c = [0.1, 0.1, 0.12];
+                }
+            }
+        }
+        if id.glasses && fu.abs() < id.eye_dx - id.eye_w * 1.5 && (fv - id.eye_y).abs() < 0.012 {
+            c = [0.1, 0.1, 0.12];
+        }
+        // Mouth.
+        let mw = id.mouth_w * (1.0 - 0.25 * e.puff) * (1.0 + 0.15 * e.smile.max(0.0));
+        if fu.abs() < mw * 1.05 {
+            let t = (fu / mw).clamp(-1.0, 1.0);
+            let centre = id.mouth_y - e.smile * 0.11 * t * t + 0.03 * e.smile;
+            let gap = 0.16 * e.mouth_open * (1.0 - t * t).max(0.0).sqrt();
+            let lip = 0.034 * (1.0 - 0.5 * e.puff) * (1.0 - t * t).max(0.2);
+            let dv = fv - centre;
+            if fu.abs() <= mw {
+                if gap > 0.004 && dv > -gap * 0.35 && dv < gap * 0.65 {
+                    // The open mouth: upper teeth, then the dark inside.
+                    c = if dv < -gap * 0.35 + 0.03 { [0.92, 0.9, 0.85] } else { [0.25, 0.05, 0.06] };
+                } else if dv > -gap * 0.35 - lip && dv <= -gap * 0.35 {
+                    c = id.lips; // upper lip
+                } else if dv >= gap * 0.65 && dv < gap * 0.65 + lip * 1.3 {
+                    // Lower lip, or the upper teeth resting on it in a lip bite.
+                    c = if e.lip_bite > 0.3 && fu.abs() < mw * 0.6 && dv < gap * 0.65 + lip * 1.3 * e.lip_bite {
+                        [0.95, 0.93, 0.88]
+                    } else {
+                        id.lips
+                    };
+                }
+            }
+        }
+        Some(self.lit(c, u, v, 1.0))
+    }
+
+    /// Lambert shading of a head-shaped ellipsoid under the clip's light.
+    fn lit(&self, c: [f32; 3], u: f32, v: f32, gloss: f32) -> [f32; 3] {
+        let id = &self.identity;
+        let (nx, ny) = (u / id.face_w, v);
+        let nz = (1.0 - (nx * nx + ny * ny).min(1.0)).sqrt();
+        let a = self.lighting.azimuth_deg.to_radians();
+        let (lx, ly, lz) = (a.cos() * 0.7, -a.sin() * 0.7, 0.7);
+        let lambert = (nx * lx + ny * ly + nz * lz).max(0.0);
+        scale(c, (0.45 + 0.75 * lambert) * gloss.max(0.6))
+    }
+}
+
+fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
+    [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
+}
+
+fn scale(a: [f32; 3], k: f32) -> [f32; 3] {
+    [a[0] * k, a[1] * k, a[2] * k]
+}
+
+fn smoothstep(a: f32, b: f32, x: f32) -> f32 {
+    let t = ((x - a) / (b - a)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+fn box_blur(img: &[f32], size: usize, r: usize) -> Vec<f32> {
+    let mut out = vec![0f32; img.len()];
+    for y in 0..size {
+        for x in 0..size {
+            let mut acc = [0f32; 3];
+            let mut n = 0.0;
+            for yy in y.saturating_sub(r)..(y + r + 1).min(size) {
+                for xx in x.saturating_sub(r)..(x + r + 1).min(size) {
+                    for k in 0..3 {
+                        acc[k] += img[(yy * size + xx) * 3 + k];
+                    }
+                    n += 1.0;
+                }
+            }
+            for k in 0..3 {
+                out[(y * size + x) * 3 + k] = acc[k] / n;
+            }
+        }
+    }
+    out
+}

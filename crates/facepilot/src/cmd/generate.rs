@@ -1,0 +1,79 @@
+//! `facepilot gen`: the synthetic face-gesture data set, in the FaceGest folder layout.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use facepilot_data::generate::{GenConfig, contact_sheet, generate};
+
+use super::Common;
+
+/// Arguments of `facepilot gen`.
+#[derive(Args, Debug)]
+pub struct GenArgs {
+    /// Output folder (OUT/<class>/<clip_id>/<frame>.png, subjects.csv, clips.jsonl).
+    #[arg(long)]
+    out: PathBuf,
+    /// Subjects (identities).
+    #[arg(long, default_value_t = 20)]
+    subjects: usize,
+    /// First subject id: give test sets ids that training never used.
+    #[arg(long, default_value_t = 0)]
+    first_subject: u64,
+    /// Clips per class per subject.
+    #[arg(long, default_value_t = 4)]
+    clips_per_class: usize,
+    /// Frames per clip (30 FPS).
+    #[arg(long, default_value_t = 16)]
+    frames: usize,
+    /// Frame side in pixels.
+    #[arg(long, default_value_t = 112)]
+    size: usize,
+    /// Seed: the same seed gives the same bytes.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Also write a contact sheet (one clip per class, frames around the apex) to this PNG.
+    #[arg(long)]
+    contact_sheet: Option<PathBuf>,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// Runs `facepilot gen`.
+pub fn run(a: GenArgs) -> Result<()> {
+    anyhow::ensure!(a.size >= 32, "--size must be at least 32");
+    anyhow::ensure!(
+        a.frames >= 1 && a.subjects >= 1 && a.clips_per_class >= 1,
+        "--frames, --subjects and --clips-per-class must be at least 1"
+    );
+    if let Some(p) = &a.contact_sheet {
+        contact_sheet(a.first_subject, a.seed, 8, a.frames.max(16), a.size)
+            .save(p)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    let c = GenConfig {
+        out: a.out.clone(),
+        subjects: a.subjects,
+        first_subject: a.first_subject,
+        clips_per_class: a.clips_per_class,
+        frames: a.frames,
+        size: a.size,
+        seed: a.seed,
+    };
+    let quiet = a.common.quiet || a.common.json;
+    let t0 = std::time::Instant::now();
+    let n = generate(&c, |done, total| {
+        if !quiet && (done % 50 == 0 || done == total) {
+            eprint!("\r{done}/{total} clips");
+        }
+    })?;
+    if !quiet {
+        eprintln!();
+    }
+    if a.common.json {
+        println!("{}", serde_json::json!({"out": a.out, "clips": n, "seconds": t0.elapsed().as_secs_f64()}));
+    } else {
+        println!("wrote {n} clips to {} in {:.1} s", a.out.display(), t0.elapsed().as_secs_f64());
+    }
+    Ok(())
+}

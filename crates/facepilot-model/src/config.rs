@@ -2,20 +2,8 @@
 
 use burn::config::Config;
 
-/// The gesture classes of DESIGN §2, in id order (`neutral` first).
-pub const GESTURES_11: [&str; 11] = [
-    "neutral",
-    "smile",
-    "frown",
-    "raise_eyebrows",
-    "blink_left",
-    "blink_right",
-    "mouth_open",
-    "puff_cheeks",
-    "lip_bite",
-    "wink",
-    "head_tilt",
-];
+/// The gesture classes of DESIGN §2, in id order (`neutral` first): the data crate's list.
+pub use facepilot_data::CLASSES as GESTURES_11;
 
 /// The single source of the network's hyper-parameters, saved as `config.json` beside weights.
 #[derive(Config, Debug, PartialEq)]

@@ -154,7 +154,7 @@ impl ClipSpec {
             "puff_cheeks" => e.puff = g,
             "lip_bite" => {
                 e.lip_bite = g;
-                e.mouth_open = 0.12 * g;
+                e.mouth_open = 0.04 * g;
             }
             "wink" => {
                 // A held one-eye closure with the same-side cheek raised (image-left eye; the

@@ -169,7 +169,7 @@ impl Scene {
         // Face outline: wider low down when the cheeks are puffed, narrower at the chin.
         let lower = smoothstep(0.0, 0.6, v);
         let w = id.face_w
-            * (1.0 + 0.30 * e.puff * lower * (1.0 - smoothstep(0.6, 1.0, v)))
+            * (1.0 + 0.40 * e.puff * lower * (1.0 - smoothstep(0.6, 1.0, v)))
             * (1.0 - id.chin_taper * v.max(0.0).powi(2));
         let r2 = (u / w).powi(2) + (v / 1.0).powi(2);
         let hair_r2 = (u / (id.face_w * 1.12)).powi(2) + ((v + 0.12) / 1.05).powi(2);
@@ -192,8 +192,8 @@ impl Scene {
         // Puffed cheeks: rounder, lighter cheeks.
         for side in [-1.0f32, 1.0] {
             let d = ((fu - side * 0.42 * id.face_w / 0.78).powi(2) + (fv - 0.22).powi(2)).sqrt();
-            if e.puff > 0.0 && d < 0.28 {
-                c = mix(c, [1.0, 0.85, 0.8], 0.25 * e.puff * (1.0 - d / 0.28));
+            if e.puff > 0.0 && d < 0.32 {
+                c = mix(c, [1.0, 0.72, 0.68], 0.5 * e.puff * (1.0 - d / 0.32)); // round, flushed cheeks
             }
         }
         // Beard on the lower face.
@@ -265,7 +265,7 @@ impl Scene {
             c = [0.1, 0.1, 0.12];
         }
         // Mouth.
-        let mw = id.mouth_w * (1.0 - 0.25 * e.puff) * (1.0 + 0.15 * e.smile.max(0.0));
+        let mw = id.mouth_w * (1.0 - 0.4 * e.puff) * (1.0 + 0.15 * e.smile.max(0.0));
         if fu.abs() < mw * 1.05 {
             let t = (fu / mw).clamp(-1.0, 1.0);
             let centre = id.mouth_y - e.smile * 0.11 * t * t + 0.03 * e.smile;
@@ -280,7 +280,7 @@ impl Scene {
                     c = id.lips; // upper lip
                 } else if dv >= gap * 0.65 && dv < gap * 0.65 + lip * 1.3 {
                     // Lower lip, or the upper teeth resting on it in a lip bite.
-                    c = if e.lip_bite > 0.3 && fu.abs() < mw * 0.6 && dv < gap * 0.65 + lip * 1.3 * e.lip_bite {
+                    c = if e.lip_bite > 0.3 && fu.abs() < mw * 0.75 && dv < gap * 0.65 + lip * 1.4 * e.lip_bite {
                         [0.95, 0.93, 0.88]
                     } else {
                         id.lips

@@ -30,10 +30,15 @@ pub fn clip_tensor(values: Vec<f32>, shape: &[usize], device: &Device) -> Result
     Ok(Tensor::from_data(TensorData::new(values, [b, t, c, h, w]), device))
 }
 
+/// A tensor's values as `f32`, row-major.
+pub fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().convert::<f32>().try_into_vec().unwrap_or_default()
+}
+
 /// Rows of a 2-D tensor.
 pub fn rows(t: Tensor<2>) -> Vec<Vec<f32>> {
     let [_, k] = t.dims();
-    let v: Vec<f32> = t.into_data().convert::<f32>().try_into_vec().unwrap_or_default();
+    let v = values(t);
     v.chunks(k.max(1)).map(|c| c.to_vec()).collect()
 }
 

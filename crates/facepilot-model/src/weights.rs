@@ -264,8 +264,7 @@ pub struct Saver {
 
 fn float_tensor<const D: usize>(t: Tensor<D>) -> StoredTensor {
     let shape = t.dims().to_vec();
-    let values = t.into_data().convert::<f32>().try_into_vec::<f32>().unwrap_or_default();
-    StoredTensor::Float { shape, values }
+    StoredTensor::Float { shape, values: crate::infer::values(t) }
 }
 
 impl TensorIo for Saver {

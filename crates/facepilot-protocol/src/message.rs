@@ -267,6 +267,23 @@ const TYPES: [&str; 11] = [
 ];
 
 impl Message {
+    /// The `type` tag.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Message::Hello(_) => "hello",
+            Message::Welcome(_) => "welcome",
+            Message::Command(_) => "command",
+            Message::Ack(_) => "ack",
+            Message::Heartbeat(_) => "heartbeat",
+            Message::HeartbeatAck(_) => "heartbeat_ack",
+            Message::State(_) => "state",
+            Message::Subscribe(_) => "subscribe",
+            Message::Robots(_) => "robots",
+            Message::Error(_) => "error",
+            Message::Fragment(_) => "fragment",
+        }
+    }
+
     /// Parses one message, with an error that names what is wrong: not JSON, not an object,
     /// no or unknown `type`, an unknown command, or a missing/mistyped field.
     pub fn parse(text: &str) -> Result<Message, ProtocolError> {

@@ -299,9 +299,7 @@ fn handle(shared: &Shared, peer: &mut Peer, msg: Message) -> (Vec<Message>, bool
             (vec![error_message("internal", "command reached the wrong handler", Some(c.seq))], false)
         }
         other => {
-            let kind = other.to_json();
-            let kind = kind.split('"').nth(3).unwrap_or("?").to_string();
-            let m = format!("a server does not accept `{kind}` messages");
+            let m = format!("a server does not accept `{}` messages", other.kind());
             (vec![error_message("bad_message", m, None)], false)
         }
     }
@@ -314,14 +312,20 @@ struct CommandWorker {
 }
 
 impl CommandWorker {
-    /// Starts the worker; each command's reply goes to `out`.
-    fn start(shared: Arc<Shared>, robot: usize, out: mpsc::UnboundedSender<Message>) -> Self {
+    /// Starts the worker; each command's reply goes to `out`, tagged with `tag` (the peer's
+    /// address over UDP, where one socket serves every peer).
+    fn start<T: Clone + Send + 'static>(
+        shared: Arc<Shared>,
+        robot: usize,
+        tag: T,
+        out: mpsc::UnboundedSender<(T, Message)>,
+    ) -> Self {
         let (tx, mut rx) = mpsc::unbounded_channel::<(Option<String>, CommandMsg)>();
         tokio::spawn(async move {
             while let Some((client, c)) = rx.recv().await {
                 let peer = Peer { robot, client, subscribed: false, compress: false };
                 if let Some(reply) = command(&shared, &peer, c).await
-                    && out.send(reply).is_err()
+                    && out.send((tag.clone(), reply)).is_err()
                 {
                     return;
                 }
@@ -403,7 +407,7 @@ async fn tcp_connection(
     let mut buf = BytesMut::with_capacity(4096);
     let mut peer = Peer { robot, client: None, subscribed: false, compress: false };
     let (acks_tx, mut acks) = mpsc::unbounded_channel();
-    let worker = CommandWorker::start(Arc::clone(&shared), robot, acks_tx);
+    let worker = CommandWorker::start(Arc::clone(&shared), robot, (), acks_tx);
     let mut tick = tokio::time::interval(shared.config.state_period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
@@ -413,7 +417,7 @@ async fn tcp_connection(
                 let state = shared.states.borrow().get(robot).cloned().unwrap_or_default();
                 wr.write_all(&encode_line(&Message::State(state))).await?;
             }
-            Some(ack) = acks.recv() => wr.write_all(&encode_line(&ack)).await?,
+            Some(((), ack)) = acks.recv() => wr.write_all(&encode_line(&ack)).await?,
             n = rd.read_buf(&mut buf) => {
                 if n? == 0 {
                     return Ok(()); // peer closed; a truncated last line is simply dropped
@@ -489,23 +493,11 @@ async fn udp_loop(shared: Arc<Shared>, robot: usize, socket: UdpSocket, mut stop
             }
             r = socket.recv_from(&mut buf) => {
                 let Ok((n, from)) = r else { continue };
-                let entry = peers.entry(from).or_insert_with(|| {
-                    // Each peer's replies are tagged with its address on the way back.
-                    let (tx, mut rx) = mpsc::unbounded_channel();
-                    let tagged = acks_tx.clone();
-                    tokio::spawn(async move {
-                        while let Some(m) = rx.recv().await {
-                            if tagged.send((from, m)).is_err() {
-                                return;
-                            }
-                        }
-                    });
-                    UdpPeer {
-                        peer: Peer { robot, client: None, subscribed: false, compress: false },
-                        fragmenter: Fragmenter::default(),
-                        last_seen: Instant::now(),
-                        worker: CommandWorker::start(Arc::clone(&shared), robot, tx),
-                    }
+                let entry = peers.entry(from).or_insert_with(|| UdpPeer {
+                    peer: Peer { robot, client: None, subscribed: false, compress: false },
+                    fragmenter: Fragmenter::default(),
+                    last_seen: Instant::now(),
+                    worker: CommandWorker::start(Arc::clone(&shared), robot, from, acks_tx.clone()),
                 });
                 entry.last_seen = Instant::now();
                 let msg = match parse_datagram(&buf[..n]) {

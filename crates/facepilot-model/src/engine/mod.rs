@@ -14,13 +14,10 @@ use rayon::prelude::*;
 use crate::conv_bn::ConvBn;
 use crate::gba::Gba;
 use crate::ghost::{GhostBottleneck, GhostModule};
+use crate::infer::values;
 use kernels::{Conv, channel_means, matvec};
 use pool::SpinPool;
 use std::sync::Arc;
-
-fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().try_into_vec().unwrap_or_default()
-}
 
 impl Conv {
     /// Reads a folded [`ConvBn`].

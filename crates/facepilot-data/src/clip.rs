@@ -84,7 +84,7 @@ struct Neutral {
 
 /// Frames a gesture typically lasts at full intensity: a blink is brief (~100 ms), a wink is
 /// held about half a second, the rest in between.
-fn hold_frames(class: &str, r: &mut Rng) -> f32 {
+pub(crate) fn hold_frames(class: &str, r: &mut Rng) -> f32 {
     match class {
         "blink_left" | "blink_right" => r.range(1.0, 3.0),
         "wink" => r.range(12.0, 18.0),
@@ -142,29 +142,7 @@ impl ClipSpec {
                     e.mouth_open = b.talk * (0.5 + 0.5 * (tf * b.talk_rate * 1.9).sin()).powi(2);
                 }
             }
-            "smile" => e.smile = g,
-            "frown" => {
-                e.smile = -0.8 * g;
-                e.brow_lower = g;
-            }
-            "raise_eyebrows" => e.brow_raise = g,
-            "blink_left" => e.eye_open[0] = 1.0 - g,
-            "blink_right" => e.eye_open[1] = 1.0 - g,
-            "mouth_open" => e.mouth_open = g,
-            "puff_cheeks" => e.puff = g,
-            "lip_bite" => {
-                e.lip_bite = g;
-                e.mouth_open = 0.04 * g;
-            }
-            "wink" => {
-                // A held one-eye closure with the same-side cheek raised (image-left eye; the
-                // flip augmentation makes image-right winks).
-                e.eye_open[0] = 1.0 - g;
-                e.cheek_raise[0] = g;
-                e.smile = 0.25 * g;
-            }
-            "head_tilt" => e.roll += 0.35 * g * if self.subject.is_multiple_of(2) { 1.0 } else { -1.0 },
-            _ => {}
+            name => apply_gesture(&mut e, name, g, if self.subject.is_multiple_of(2) { 1.0 } else { -1.0 }),
         }
         e
     }
@@ -176,5 +154,38 @@ impl ClipSpec {
         let shift = (0.012 * (tf * 0.13 + d.2).sin() * d.0, 0.01 * (tf * 0.1 + d.3).sin() * d.1);
         let frame_seed = self.seed ^ (self.subject << 20) ^ ((self.class as u64) << 40) ^ t as u64;
         self.scene.render(&self.expression(t), size, shift, frame_seed)
+    }
+}
+
+/// Puts gesture `class` at strength `g` (0–1) on a face; `tilt_side` (±1) is the side a
+/// head tilt rolls to. The one description of every gesture's look, for clips and the live actor.
+pub fn apply_gesture(e: &mut Expression, class: &str, g: f32, tilt_side: f32) {
+    match class {
+        "smile" => {
+            e.smile = g;
+            e.cheek_raise = [0.35 * g, 0.35 * g];
+        }
+        "frown" => {
+            e.smile = -g;
+            e.brow_lower = g;
+        }
+        "raise_eyebrows" => e.brow_raise = g,
+        "blink_left" => e.eye_open[0] = 1.0 - g,
+        "blink_right" => e.eye_open[1] = 1.0 - g,
+        "mouth_open" => e.mouth_open = g,
+        "puff_cheeks" => e.puff = g,
+        "lip_bite" => {
+            e.lip_bite = g;
+            e.mouth_open = 0.04 * g;
+        }
+        "wink" => {
+            // A held one-eye closure with the same-side cheek raised (image-left eye; the
+            // flip augmentation makes image-right winks).
+            e.eye_open[0] = 1.0 - g;
+            e.cheek_raise[0] = g;
+            e.smile = 0.25 * g;
+        }
+        "head_tilt" => e.roll += 0.35 * g * tilt_side,
+        _ => {}
     }
 }

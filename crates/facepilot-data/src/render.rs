@@ -99,8 +99,9 @@ impl Scene {
             lighting,
             background,
             clutter,
-            center: (0.5 + rng.range(-0.04, 0.04), 0.52 + rng.range(-0.04, 0.04)),
-            scale: rng.range(0.36, 0.43),
+            // A face crop: the face fills most of the frame, as after detection and cropping.
+            center: (0.5 + rng.range(-0.03, 0.03), 0.5 + rng.range(-0.03, 0.03)),
+            scale: rng.range(0.47, 0.53),
             noise: rng.range(0.0, 0.04),
             blur: if rng.chance(0.3) { 1 } else { 0 },
         }
@@ -221,7 +222,7 @@ impl Scene {
             let squint = e.cheek_raise[i];
             let open = (e.eye_open[i] * (1.0 - 0.7 * squint)).clamp(0.0, 1.0);
             let (du, dv) = (fu - ex, fv - id.eye_y);
-            let h = id.eye_h * open.max(0.06);
+            let h = id.eye_h * open.max(0.06) * (1.0 + 0.45 * e.brow_raise);
             if (du / id.eye_w).powi(2) + (dv / h).powi(2) <= 1.0 {
                 if open < 0.15 {
                     c = scale(id.skin, 0.55); // a shut lid: a dark lash line
@@ -246,11 +247,11 @@ impl Scene {
                 }
             }
             // Brow: a thick arc, up when raised, down and in when frowning.
-            let lift = 0.12 * e.brow_raise - 0.06 * e.brow_lower;
+            let lift = 0.16 * e.brow_raise - 0.09 * e.brow_lower;
             let inner = -side * du; // > 0 towards the nose
-            let by = id.eye_y - id.brow_gap - lift + 0.05 * e.brow_lower * inner.max(0.0) / id.eye_w
+            let by = id.eye_y - id.brow_gap - lift + 0.1 * e.brow_lower * inner.max(0.0) / id.eye_w
                 - 0.03 * (1.0 - (du / (id.eye_w * 1.3)).powi(2));
-            if du.abs() < id.eye_w * 1.3 && (fv - by).abs() < id.brow_thick {
+            if du.abs() < id.eye_w * 1.3 && (fv - by).abs() < id.brow_thick * (1.0 + 0.6 * e.brow_lower) {
                 c = scale(id.hair, 0.9);
             }
             // Glasses: a ring around each eye and a bridge.
@@ -261,15 +262,31 @@ impl Scene {
                 }
             }
         }
+        // Raised brows wrinkle the forehead; lowered ones crease between the brows.
+        let brow_y = id.eye_y - id.brow_gap;
+        if e.brow_raise > 0.2 && fu.abs() < id.eye_dx + id.eye_w {
+            for k in [0.07f32, 0.12] {
+                let y = brow_y - 0.16 * e.brow_raise - k - 0.02 * (fu * 4.0).cos();
+                if (fv - y).abs() < 0.012 {
+                    c = mix(c, scale(id.skin, 0.6), e.brow_raise);
+                }
+            }
+        }
+        if e.brow_lower > 0.2 && (fu.abs() - 0.035).abs() < 0.016 && fv > brow_y - 0.14 && fv < brow_y + 0.03 {
+            c = mix(c, scale(id.skin, 0.45), e.brow_lower);
+        }
         if id.glasses && fu.abs() < id.eye_dx - id.eye_w * 1.5 && (fv - id.eye_y).abs() < 0.012 {
             c = [0.1, 0.1, 0.12];
         }
         // Mouth.
-        let mw = id.mouth_w * (1.0 - 0.4 * e.puff) * (1.0 + 0.15 * e.smile.max(0.0));
+        // A smile widens the mouth, lifts its corners and parts the lips on the upper teeth; a
+        // frown pulls the corners well down.
+        let mw = id.mouth_w * (1.0 - 0.4 * e.puff) * (1.0 + 0.3 * e.smile.max(0.0));
         if fu.abs() < mw * 1.05 {
             let t = (fu / mw).clamp(-1.0, 1.0);
-            let centre = id.mouth_y - e.smile * 0.11 * t * t + 0.03 * e.smile;
-            let gap = 0.16 * e.mouth_open * (1.0 - t * t).max(0.0).sqrt();
+            let centre = id.mouth_y - e.smile * 0.16 * t * t + 0.04 * e.smile;
+            let open = e.mouth_open + 0.22 * e.smile.max(0.0);
+            let gap = 0.16 * open * (1.0 - t * t).max(0.0).sqrt();
             let lip = 0.034 * (1.0 - 0.5 * e.puff) * (1.0 - t * t).max(0.2);
             let dv = fv - centre;
             if fu.abs() <= mw {

@@ -14,19 +14,25 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// The whole system on one machine: simulator, synthetic actor, recognizer, link; a summary.
+    Demo(cmd::demo::DemoArgs),
     /// Parameters per part and multiply-adds per frame and per clip of the GBA network.
     Info(cmd::info::InfoArgs),
     /// Run the GBA network on a clip stored as .npy (B, T, 3, S, S) f32, already normalised.
     Predict(cmd::predict::PredictArgs),
     /// Write the synthetic face-gesture data set (FaceGest folder layout).
     Gen(cmd::generate::GenArgs),
+    /// Train the GBA network on a data folder (early stopping, checkpoints, k-fold).
+    Train(cmd::train::TrainArgs),
+    /// Evaluate a model on a data folder: accuracy, per-class table, confusion matrix, curves.
+    Eval(cmd::eval::EvalArgs),
     /// Benchmarks: the model, the command link, the simulator.
     Bench(cmd::bench::BenchArgs),
     /// The robot simulator, one TCP (and UDP) port per robot.
     Sim(cmd::sim::SimArgs),
     /// Send one-shot commands to a robot and print the acks as JSON.
     Send(cmd::send::SendArgs),
-    /// Drive a robot: from the keyboard (--keyboard).
+    /// Drive a robot: from frames through the recognizer (--source), or the keyboard (--keyboard).
     Control(cmd::control::ControlArgs),
     /// Serve the link for a microcontroller robot on a serial port.
     Robot(cmd::robot::RobotArgs),
@@ -36,9 +42,12 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(a) => cmd::info::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
         Command::Predict(a) => cmd::predict::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Gen(a) => cmd::generate::run(a),
+        Command::Train(a) => cmd::train::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
         Command::Sim(a) => cmd::sim::run(a),
         Command::Send(a) => cmd::send::run(a),
         Command::Control(a) => cmd::control::run(a),

@@ -1,13 +1,17 @@
-//! `facepilot control --connect ADDR --keyboard`: teleoperation from the terminal.
+//! `facepilot control --connect ADDR`: drive a robot from a frame source through the recognizer
+//! (`--source`), or from the keyboard (`--keyboard`).
 
 use std::io::Write;
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Args;
 use crossterm::event::{Event, EventStream, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use crossterm::{cursor, execute, terminal};
+use facepilot_protocol::bindings::Profile;
 use facepilot_protocol::{AckStatus, Client, ClientEvent, Command};
+use facepilot_vision::{FaceMode, Pace, Pipeline, SourceOptions};
 
 use super::{Link, runtime};
 
@@ -18,8 +22,32 @@ pub struct ControlArgs {
     #[arg(long)]
     connect: String,
     /// Drive from the keyboard.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "source")]
     keyboard: bool,
+    /// Frames to recognise: synthetic[:SUBJECT], frames:DIR, video:FILE, replay:FILE, camera[:N].
+    #[arg(long)]
+    source: Option<String>,
+    /// The model folder.
+    #[arg(long, default_value = "models/default")]
+    model: PathBuf,
+    /// A bindings profile (TOML); default: DESIGN §2.
+    #[arg(long)]
+    profile: Option<PathBuf>,
+    /// Record the frames to this file (play back with --source replay:FILE).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Use the synthetic frames' true face box instead of the detector.
+    #[arg(long)]
+    true_face: bool,
+    /// Frames as fast as they can be processed (folders, replays, the synthetic actor).
+    #[arg(long)]
+    fast: bool,
+    /// Write the session summary here as JSON.
+    #[arg(long, value_name = "FILE")]
+    summary: Option<PathBuf>,
     #[command(flatten)]
     link: Link,
 }
@@ -48,10 +76,10 @@ pub fn key_command(key: &KeyEvent) -> Option<Command> {
 
 /// Runs `facepilot control`.
 pub fn run(a: ControlArgs) -> Result<()> {
-    anyhow::ensure!(
-        a.keyboard,
-        "say how to control: --keyboard (the camera loop is `--source`, coming with the recognizer)"
-    );
+    if let Some(spec) = a.source.clone() {
+        return run_source(&a, &spec);
+    }
+    anyhow::ensure!(a.keyboard, "say how to control: --source SOURCE (the recognizer) or --keyboard");
     anyhow::ensure!(
         crossterm::tty::IsTty::is_tty(&std::io::stdin()),
         "--keyboard needs an interactive terminal (stdin is not a TTY); use `facepilot send` from scripts"
@@ -142,4 +170,37 @@ async fn drive(mut client: Client, addr: &str) -> Result<()> {
             },
         }
     }
+}
+
+/// `--source`: the recognizer loop against the robot at `--connect`.
+fn run_source(a: &ControlArgs, spec: &str) -> Result<()> {
+    facepilot_model::infer::set_threads(1);
+    let (config, net) = super::eval::load_model(&a.model)?;
+    let profile = match &a.profile {
+        Some(p) => Profile::load(p).with_context(|| format!("loading {}", p.display()))?,
+        None => Profile::default(),
+    };
+    let opts = SourceOptions {
+        pace: if a.fast { Pace::Fast } else { Pace::RealTime },
+        seconds: a.duration.unwrap_or(60.0) as f32,
+        ..SourceOptions::default()
+    };
+    let mut source = facepilot_vision::source::open(spec, &opts).with_context(|| format!("opening {spec}"))?;
+    let mode = if a.true_face { FaceMode::Truth } else { FaceMode::Detector { every: 3 } };
+    let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?;
+    eprintln!("{} → {} (model {})", source.describe(), a.connect, a.model.display());
+    let rt = runtime()?;
+    let _guard = rt.enter();
+    let mut client = Client::start(a.link.config(&a.connect));
+    super::live::wait_connected(&mut client, Duration::from_secs(5))?;
+    let lo = super::live::LoopOptions { duration_s: a.duration, print: true, record: a.record.as_deref(), pilot: None };
+    let (log, _) = super::live::run_loop(source.as_mut(), &mut pipeline, &mut client, lo)?;
+    client.shutdown();
+    let truth = source.actor_mut().map(|actor| actor.performances.clone());
+    let summary = facepilot_vision::score::summarise(&log, truth.as_deref());
+    if let Some(p) = &a.summary {
+        std::fs::write(p, serde_json::to_string_pretty(&summary)?).with_context(|| format!("writing {}", p.display()))?;
+    }
+    println!("{}", summary.text());
+    Ok(())
 }

@@ -2,12 +2,16 @@
 
 pub mod bench;
 pub mod control;
+pub mod demo;
+pub mod eval;
 pub mod generate;
 pub mod info;
+pub mod live;
 pub mod predict;
 pub mod robot;
 pub mod send;
 pub mod sim;
+pub mod train;
 
 use clap::Args;
 

@@ -1,0 +1,437 @@
+//! One training run: Adam on cross-entropy, a cosine learning-rate decay, early stopping on the
+//! validation loss, best and last checkpoints, per-epoch metrics as CSV, resumable.
+//!
+//! Run folder: `best.safetensors`, `last.safetensors`, `config.json` (the network and its frame
+//! sampling, what `predict`, `eval` and the stream reload), `metrics.csv`, `state.json`.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::nn::loss::CrossEntropyLossConfig;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use facepilot_data::augment::Augment;
+use facepilot_data::rng::Rng;
+use facepilot_model::engine::FastGba;
+use facepilot_model::infer::{cpu, values};
+use facepilot_model::{Gba, GbaConfig};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::clips::{ClipSet, Sampling};
+use crate::error::{Result, TrainError, file_err};
+
+/// Options of a training run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainOptions {
+    /// Most epochs.
+    pub epochs: usize,
+    /// Epochs without a better validation loss before stopping.
+    pub patience: usize,
+    /// Clips per step.
+    pub batch: usize,
+    /// Peak learning rate (cosine decay to a twentieth of it over `epochs`).
+    pub lr: f64,
+    /// Seed of the window sampling and augmentation.
+    pub seed: u64,
+    /// Augment training clips.
+    pub augment: bool,
+    /// Steps per epoch; 0 = one pass over the training clips.
+    pub steps_per_epoch: usize,
+    /// Epochs of frame pre-training before the clip epochs (fresh starts only).
+    #[serde(default)]
+    pub pretrain_epochs: usize,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        Self { epochs: 60, patience: 8, batch: 8, lr: 2e-3, seed: 0, augment: true, steps_per_epoch: 0, pretrain_epochs: 0 }
+    }
+}
+
+/// One epoch's figures (a row of `metrics.csv`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct EpochRecord {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Mean training loss.
+    pub train_loss: f64,
+    /// Training accuracy (on augmented windows).
+    pub train_acc: f64,
+    /// Validation loss.
+    pub val_loss: f64,
+    /// Validation accuracy.
+    pub val_acc: f64,
+    /// Learning rate of the epoch.
+    pub lr: f64,
+    /// Wall time of the epoch, seconds.
+    pub seconds: f64,
+}
+
+/// What a run reports while it goes.
+#[derive(Debug, Clone)]
+pub enum Progress {
+    /// A frame pre-training epoch finished.
+    Pretrain(crate::pretrain::PretrainEpoch),
+    /// A step finished.
+    Step {
+        /// 1-based epoch.
+        epoch: usize,
+        /// 1-based step within the epoch.
+        step: usize,
+        /// Steps per epoch.
+        steps: usize,
+        /// Running mean training loss of the epoch.
+        loss: f64,
+        /// Training clips per second so far this epoch.
+        clips_per_s: f64,
+    },
+    /// An epoch finished (validation included).
+    Epoch {
+        /// Its figures.
+        record: EpochRecord,
+        /// Whether it is the best so far (checkpoint written).
+        best: bool,
+    },
+}
+
+/// Where a run stands; `state.json`, so `--resume` can go on.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunState {
+    /// Epochs done.
+    pub epochs_done: usize,
+    /// Best validation loss so far.
+    pub best_val_loss: f64,
+    /// Its epoch.
+    pub best_epoch: usize,
+    /// Epochs since it.
+    pub bad_epochs: usize,
+    /// Every epoch's record.
+    pub history: Vec<EpochRecord>,
+    /// Whether early stopping ended the run.
+    pub stopped_early: bool,
+    /// The options the run was started with.
+    pub options: TrainOptions,
+}
+
+/// A finished run.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    /// Final state.
+    pub state: RunState,
+    /// The best network (validation mode).
+    pub best: Gba,
+    /// Seconds spent training (this invocation).
+    pub seconds: f64,
+    /// Training clips per second (this invocation).
+    pub clips_per_s: f64,
+}
+
+/// The run folder's files.
+pub struct RunFiles {
+    /// Folder.
+    pub dir: PathBuf,
+}
+
+impl RunFiles {
+    /// `dir/best.safetensors`.
+    pub fn best(&self) -> PathBuf {
+        self.dir.join("best.safetensors")
+    }
+    /// `dir/last.safetensors`.
+    pub fn last(&self) -> PathBuf {
+        self.dir.join("last.safetensors")
+    }
+    /// `dir/metrics.csv`.
+    pub fn metrics(&self) -> PathBuf {
+        self.dir.join("metrics.csv")
+    }
+    /// `dir/state.json`.
+    pub fn state(&self) -> PathBuf {
+        self.dir.join("state.json")
+    }
+}
+
+/// Writes the normalised, augmented windows of `idx` and their labels.
+pub fn fill_batch(
+    set: &ClipSet,
+    sampling: Sampling,
+    idx: &[usize],
+    augment: bool,
+    rng_seed: u64,
+    train: bool,
+) -> (Vec<f32>, Vec<i64>) {
+    let s = set.size;
+    let per = sampling.frames * 3 * s * s;
+    let mut x = vec![0f32; idx.len() * per];
+    let labels: Vec<i64> = x
+        .par_chunks_exact_mut(per)
+        .zip(idx.par_iter())
+        .enumerate()
+        .map(|(k, (dst, &i))| {
+            let clip = &set.clips[i];
+            let mut rng = Rng::derive(rng_seed, i as u64, k as u64);
+            let start = if train { sampling.train_start(clip, &mut rng) } else { sampling.eval_start(clip) };
+            sampling.fill(clip, s, start, dst);
+            let label = if augment { Augment::random(&mut rng).apply(dst, s, clip.label) } else { clip.label };
+            label as i64
+        })
+        .collect();
+    (x, labels)
+}
+
+/// Cross-entropy and correct count of logits rows against labels (plain floats).
+pub fn loss_and_correct(logits: &[f32], k: usize, labels: &[i64]) -> (f64, usize) {
+    let mut loss = 0.0;
+    let mut correct = 0;
+    for (row, &y) in logits.chunks_exact(k).zip(labels) {
+        let m = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+        let lse = m + row.iter().map(|v| (v - m).exp()).sum::<f32>().ln();
+        loss += (lse - row[y as usize]) as f64;
+        let arg = row.iter().enumerate().fold(0, |b, (i, v)| if *v > row[b] { i } else { b });
+        correct += (arg == y as usize) as usize;
+    }
+    (loss, correct)
+}
+
+/// Logits of the evaluation windows of `idx`, with the fast inference path.
+pub fn predict_windows(net: &FastGba, set: &ClipSet, sampling: Sampling, idx: &[usize], batch: usize) -> Vec<f32> {
+    let device = cpu();
+    let s = set.size;
+    let mut out = Vec::new();
+    for chunk in idx.chunks(batch.max(1)) {
+        let (x, _) = fill_batch(set, sampling, chunk, false, 0, false);
+        let t = Tensor::from_data(TensorData::new(x, [chunk.len(), sampling.frames, 3, s, s]), &device);
+        out.extend(values(net.forward(t)));
+    }
+    out
+}
+
+fn validate(net: &Gba, set: &ClipSet, sampling: Sampling, idx: &[usize], k: usize) -> (f64, f64) {
+    if idx.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let fast = FastGba::new(net);
+    let logits = predict_windows(&fast, set, sampling, idx, 16);
+    let labels: Vec<i64> = idx.iter().map(|&i| set.clips[i].label as i64).collect();
+    let (loss, correct) = loss_and_correct(&logits, k, &labels);
+    (loss / idx.len() as f64, correct as f64 / idx.len() as f64)
+}
+
+fn write_metrics(path: &Path, history: &[EpochRecord]) -> Result<()> {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(file_err(path))?);
+    writeln!(f, "epoch,train_loss,train_acc,val_loss,val_acc,lr,seconds").map_err(file_err(path))?;
+    for r in history {
+        writeln!(
+            f,
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6e},{:.2}",
+            r.epoch, r.train_loss, r.train_acc, r.val_loss, r.val_acc, r.lr, r.seconds
+        )
+        .map_err(file_err(path))?;
+    }
+    f.flush().map_err(file_err(path))
+}
+
+/// Reads a run's `metrics.csv` (for the curves of `eval`).
+pub fn read_metrics(path: &Path) -> Result<Vec<EpochRecord>> {
+    let text = std::fs::read_to_string(path).map_err(file_err(path))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let v: Vec<f64> = line.split(',').map(|x| x.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(
+            |e| TrainError::File { path: path.to_path_buf(), message: format!("line {}: {e}", i + 1) },
+        )?;
+        if v.len() != 7 {
+            return Err(TrainError::File {
+                path: path.to_path_buf(),
+                message: format!("line {}: expected 7 columns, got {}", i + 1, v.len()),
+            });
+        }
+        out.push(EpochRecord {
+            epoch: v[0] as usize,
+            train_loss: v[1],
+            train_acc: v[2],
+            val_loss: v[3],
+            val_acc: v[4],
+            lr: v[5],
+            seconds: v[6],
+        });
+    }
+    Ok(out)
+}
+
+fn cosine_lr(opts: &TrainOptions, epoch: usize) -> f64 {
+    let lo = opts.lr / 20.0;
+    let x = (epoch.saturating_sub(1)) as f64 / opts.epochs.max(1) as f64;
+    lo + 0.5 * (opts.lr - lo) * (1.0 + (std::f64::consts::PI * x).cos())
+}
+
+/// The network a run starts from.
+pub enum Init {
+    /// PyTorch's default initialisation (seeded by burn).
+    Fresh,
+    /// A bare timm GhostNet backbone file.
+    Backbone(PathBuf),
+    /// Go on from the run folder's `last.safetensors` and `state.json`.
+    Resume,
+}
+
+/// Trains `config` on the clips `train` of `set`, validating on `val` after every epoch.
+pub fn train_run(
+    set: &ClipSet,
+    val_set: &ClipSet,
+    train: &[usize],
+    val: &[usize],
+    config: &GbaConfig,
+    opts: &TrainOptions,
+    dir: &Path,
+    init: Init,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<RunOutcome> {
+    if train.is_empty() {
+        return Err(TrainError::Data("no training clips".into()));
+    }
+    if set.size != config.image_size || val_set.size != config.image_size {
+        return Err(TrainError::Options(format!(
+            "clips are {}² but the model takes {}²",
+            set.size, config.image_size
+        )));
+    }
+    if opts.batch == 0 || opts.epochs == 0 {
+        return Err(TrainError::Options("--batch and --epochs must be at least 1".into()));
+    }
+    std::fs::create_dir_all(dir).map_err(file_err(dir))?;
+    let files = RunFiles { dir: dir.to_path_buf() };
+    let device = cpu().autodiff();
+    let sampling = Sampling { frames: config.frames, stride: config.frame_stride };
+    let k = config.num_classes;
+
+    let (mut model, mut state) = match init {
+        Init::Resume => {
+            let sp = files.state();
+            let text = std::fs::read_to_string(&sp).map_err(file_err(&sp))?;
+            let state: RunState = serde_json::from_str(&text).map_err(file_err(&sp))?;
+            let (cfg, net) = Gba::load(&files.last(), &device)?;
+            if &cfg != config {
+                return Err(TrainError::Options(format!(
+                    "{}: the run was trained with another config ({cfg:?})",
+                    files.last().display()
+                )));
+            }
+            (net.train(), state)
+        }
+        other => {
+            let mut net = Gba::new(config, &device)?;
+            if let Init::Backbone(p) = other {
+                net.load_backbone(&p, &device)?;
+            }
+            if opts.pretrain_epochs > 0 {
+                let frames_batch = opts.batch * config.frames;
+                net = crate::pretrain::pretrain_frames(
+                    net,
+                    set,
+                    train,
+                    opts.pretrain_epochs,
+                    frames_batch,
+                    // Single frames tolerate (and need) a bolder step than the clip network.
+                    opts.lr * 2.0,
+                    opts.seed,
+                    &mut |e| progress(Progress::Pretrain(e)),
+                );
+            }
+            let state = RunState {
+                epochs_done: 0,
+                best_val_loss: f64::INFINITY,
+                best_epoch: 0,
+                bad_epochs: 0,
+                history: Vec::new(),
+                stopped_early: false,
+                options: opts.clone(),
+            };
+            (net.train(), state)
+        }
+    };
+    let mut best = model.valid();
+    if state.best_epoch > 0 && files.best().is_file() {
+        best = Gba::load(&files.best(), &cpu())?.1;
+    }
+
+    let ce = CrossEntropyLossConfig::new().init(&device);
+    let mut optim = AdamConfig::new().init();
+    let steps = if opts.steps_per_epoch > 0 { opts.steps_per_epoch } else { train.len().div_ceil(opts.batch) };
+    let started = Instant::now();
+    let mut clips_seen = 0usize;
+    let mut order: Vec<usize> = train.to_vec();
+    let s = set.size;
+
+    while state.epochs_done < opts.epochs && state.bad_epochs < opts.patience.max(1) {
+        let epoch = state.epochs_done + 1;
+        let lr = cosine_lr(opts, epoch);
+        let t0 = Instant::now();
+        let mut rng = Rng::derive(opts.seed, 0x7a11, epoch as u64);
+        // Fisher–Yates.
+        for i in (1..order.len()).rev() {
+            order.swap(i, rng.below(i + 1));
+        }
+        let (mut loss_sum, mut correct, mut seen) = (0.0, 0usize, 0usize);
+        for step in 0..steps {
+            let idx: Vec<usize> =
+                (0..opts.batch).map(|j| order[(step * opts.batch + j) % order.len()]).collect();
+            let (x, y) =
+                fill_batch(set, sampling, &idx, opts.augment, opts.seed ^ ((epoch as u64) << 32 | step as u64), true);
+            let b = idx.len();
+            let x = Tensor::<5>::from_data(TensorData::new(x, [b, sampling.frames, 3, s, s]), &device);
+            let yt = Tensor::<1, Int>::from_data(TensorData::new(y.clone(), [b]), &device);
+            let logits = model.forward(x);
+            let loss = ce.forward(logits.clone(), yt);
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(lr, model, grads);
+            let (l, c) = loss_and_correct(&values(logits.detach()), k, &y);
+            loss_sum += l;
+            correct += c;
+            seen += b;
+            clips_seen += b;
+            progress(Progress::Step {
+                epoch,
+                step: step + 1,
+                steps,
+                loss: loss_sum / seen as f64,
+                clips_per_s: seen as f64 / t0.elapsed().as_secs_f64(),
+            });
+        }
+        let snapshot = model.valid();
+        let (val_loss, val_acc) =
+            if val.is_empty() { (loss_sum / seen as f64, f64::NAN) } else { validate(&snapshot, val_set, sampling, val, k) };
+        let record = EpochRecord {
+            epoch,
+            train_loss: loss_sum / seen as f64,
+            train_acc: correct as f64 / seen as f64,
+            val_loss,
+            val_acc,
+            lr,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        let improved = val_loss < state.best_val_loss - 1e-4;
+        if improved {
+            state.best_val_loss = val_loss;
+            state.best_epoch = epoch;
+            state.bad_epochs = 0;
+            snapshot.save(config, &files.best())?;
+            best = snapshot.clone();
+        } else {
+            state.bad_epochs += 1;
+        }
+        snapshot.save(config, &files.last())?;
+        state.epochs_done = epoch;
+        state.history.push(record.clone());
+        state.stopped_early = state.bad_epochs >= opts.patience.max(1) && epoch < opts.epochs;
+        write_metrics(&files.metrics(), &state.history)?;
+        let sp = files.state();
+        std::fs::write(&sp, serde_json::to_string_pretty(&state).unwrap_or_default()).map_err(file_err(&sp))?;
+        progress(Progress::Epoch { record, best: improved });
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    Ok(RunOutcome { state, best, seconds, clips_per_s: clips_seen as f64 / seconds.max(1e-9) })
+}

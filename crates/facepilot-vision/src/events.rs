@@ -1,0 +1,242 @@
+//! From per-frame class probabilities to gesture events: a per-gesture probability threshold,
+//! N-of-M frame voting, tap (once per gesture) or hold (repeat while held) triggers, a
+//! cool-down, and the face-lost rule (no face for `face_lost_ms` → `STOP`). Every event
+//! carries its frame's capture time, so latency can be measured end to end.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use facepilot_protocol::bindings::{Profile, Trigger};
+use facepilot_protocol::command::Command;
+
+/// What the event stage decided.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// A gesture fired.
+    Gesture {
+        /// Class name.
+        gesture: String,
+        /// Its command, if the profile binds one.
+        command: Option<Command>,
+        /// Its probability on the firing frame.
+        probability: f32,
+        /// Capture time of the firing frame, µs.
+        captured_at_us: u64,
+        /// The firing frame's number.
+        frame: u64,
+    },
+    /// No face for the profile's `face_lost_ms`: the robot must stop.
+    FaceLost {
+        /// Capture time of the frame that decided it, µs.
+        captured_at_us: u64,
+    },
+    /// The face is back after a [`Event::FaceLost`].
+    FaceBack {
+        /// Capture time, µs.
+        captured_at_us: u64,
+    },
+}
+
+/// The event stage for one profile.
+#[derive(Debug, Clone)]
+pub struct EventEngine {
+    classes: Vec<String>,
+    neutral: Option<usize>,
+    thresholds: Vec<f32>,
+    triggers: Vec<Trigger>,
+    commands: Vec<Option<Command>>,
+    votes: usize,
+    window: usize,
+    cooldown_us: u64,
+    face_lost_us: u64,
+    history: VecDeque<Option<usize>>,
+    active: Option<usize>,
+    last_fired: BTreeMap<usize, u64>,
+    face_lost: bool,
+}
+
+impl EventEngine {
+    /// The stage for `profile` over the recognizer's `classes` (logit order).
+    pub fn new(profile: &Profile, classes: &[String]) -> Self {
+        let e = &profile.events;
+        Self {
+            classes: classes.to_vec(),
+            neutral: classes.iter().position(|c| c == "neutral"),
+            thresholds: classes.iter().map(|c| profile.thresholds.get(c).copied().unwrap_or(e.threshold)).collect(),
+            triggers: classes.iter().map(|c| profile.triggers.get(c).copied().unwrap_or_default()).collect(),
+            commands: classes.iter().map(|c| profile.bindings.get(c).copied()).collect(),
+            votes: e.votes.max(1),
+            window: e.window.max(e.votes).max(1),
+            cooldown_us: e.cooldown_ms * 1000,
+            face_lost_us: e.face_lost_ms * 1000,
+            history: VecDeque::new(),
+            active: None,
+            last_fired: BTreeMap::new(),
+            face_lost: false,
+        }
+    }
+
+    /// The threshold of each class, in logit order.
+    pub fn thresholds(&self) -> &[f32] {
+        &self.thresholds
+    }
+
+    /// Takes one frame's probabilities.
+    pub fn on_probabilities(&mut self, probs: &[f32], captured_at_us: u64, frame: u64) -> Vec<Event> {
+        let top = probs.iter().enumerate().fold(0, |b, (i, p)| if *p > probs[b] { i } else { b });
+        let vote = (Some(top) != self.neutral && top < self.thresholds.len() && probs[top] >= self.thresholds[top])
+            .then_some(top);
+        self.history.push_back(vote);
+        while self.history.len() > self.window {
+            self.history.pop_front();
+        }
+        // A gesture has ended once no frame of the window votes for it.
+        if let Some(a) = self.active
+            && !self.history.iter().any(|v| *v == Some(a))
+        {
+            self.active = None;
+        }
+        let mut out = Vec::new();
+        let Some(g) = vote else { return out };
+        let count = self.history.iter().filter(|v| **v == Some(g)).count();
+        if count < self.votes {
+            return out;
+        }
+        let cooled = self.last_fired.get(&g).is_none_or(|&t| captured_at_us.saturating_sub(t) >= self.cooldown_us);
+        let fire = match self.triggers[g] {
+            Trigger::Tap => self.active != Some(g) && cooled,
+            Trigger::Hold => cooled,
+        };
+        self.active = Some(g);
+        if fire {
+            self.last_fired.insert(g, captured_at_us);
+            out.push(Event::Gesture {
+                gesture: self.classes[g].clone(),
+                command: self.commands[g],
+                probability: probs[g],
+                captured_at_us,
+                frame,
+            });
+        }
+        out
+    }
+
+    /// Takes the face tracker's news for a frame: when the face was last seen.
+    pub fn on_face(&mut self, last_seen_us: Option<u64>, captured_at_us: u64) -> Option<Event> {
+        let lost = last_seen_us.is_none_or(|t| captured_at_us.saturating_sub(t) > self.face_lost_us);
+        match (lost, self.face_lost) {
+            (true, false) => {
+                self.face_lost = true;
+                self.history.clear();
+                self.active = None;
+                Some(Event::FaceLost { captured_at_us })
+            }
+            (false, true) => {
+                self.face_lost = false;
+                Some(Event::FaceBack { captured_at_us })
+            }
+            _ => None,
+        }
+    }
+
+    /// Whether the face counts as lost.
+    pub fn face_is_lost(&self) -> bool {
+        self.face_lost
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn classes() -> Vec<String> {
+        facepilot_data::CLASSES.iter().map(|s| s.to_string()).collect()
+    }
+
+    fn probs(class: usize, p: f32) -> Vec<f32> {
+        let mut v = vec![(1.0 - p) / 10.0; 11];
+        v[class] = p;
+        v
+    }
+
+    /// Feeds `stream` (class, probability) at 30 FPS; returns (frame, gesture) of each event.
+    fn run(engine: &mut EventEngine, stream: &[(usize, f32)]) -> Vec<(u64, String)> {
+        let mut out = Vec::new();
+        for (i, &(c, p)) in stream.iter().enumerate() {
+            let t = i as u64 * 33_333;
+            for e in engine.on_probabilities(&probs(c, p), t, i as u64) {
+                if let Event::Gesture { gesture, frame, captured_at_us, .. } = e {
+                    assert_eq!(captured_at_us, t);
+                    out.push((frame, gesture));
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_tap_fires_once_after_enough_votes_and_neutral_never_fires() {
+        let mut e = EventEngine::new(&Profile::default(), &classes());
+        // Neutral for a while, even with high confidence: nothing.
+        let mut s = vec![(0, 0.99); 20];
+        // Smile held for 12 frames: one event, on its third frame (3 of 5 votes).
+        s.extend(vec![(1, 0.9); 12]);
+        s.extend(vec![(0, 0.9); 10]);
+        let ev = run(&mut e, &s);
+        assert_eq!(ev, vec![(22, "smile".to_string())]);
+    }
+
+    #[test]
+    fn low_probability_and_flicker_do_not_fire() {
+        let mut e = EventEngine::new(&Profile::default(), &classes());
+        // Below the 0.7 threshold.
+        assert!(run(&mut e, &[(2, 0.6); 10]).is_empty());
+        // Two-frame blips, never 3 votes of 5.
+        let blips: Vec<(usize, f32)> = (0..30).map(|i| if i % 4 < 1 { (3, 0.95) } else { (0, 0.9) }).collect();
+        assert!(run(&mut e, &blips).is_empty());
+    }
+
+    #[test]
+    fn hold_repeats_every_cooldown_and_tap_needs_the_gesture_to_end() {
+        let mut p = Profile::default();
+        p.triggers.insert("raise_eyebrows".into(), Trigger::Hold);
+        let mut e = EventEngine::new(&p, &classes());
+        // 40 frames ≈ 1.33 s of raised eyebrows with a 400 ms cool-down: fires at frame 2, then
+        // on the first frame at least 400 ms later, every 13 frames.
+        let ev = run(&mut e, &[(3, 0.9); 40]);
+        let frames: Vec<u64> = ev.iter().map(|(f, _)| *f).collect();
+        assert_eq!(frames, vec![2, 15, 28]);
+        // Tap: two smiles with a short neutral gap inside the voting window count as one.
+        let mut e = EventEngine::new(&Profile::default(), &classes());
+        let mut s = vec![(1, 0.9); 8];
+        s.extend(vec![(0, 0.9); 2]);
+        s.extend(vec![(1, 0.9); 8]);
+        assert_eq!(run(&mut e, &s).len(), 1);
+        // … but after the gesture ended (a full window without it) and the cool-down, again.
+        s.extend(vec![(0, 0.9); 12]);
+        s.extend(vec![(1, 0.9); 8]);
+        assert_eq!(run(&mut EventEngine::new(&Profile::default(), &classes()), &s).len(), 2);
+    }
+
+    #[test]
+    fn per_gesture_thresholds_apply() {
+        let mut p = Profile::default();
+        p.thresholds.insert("wink".into(), 0.95);
+        let mut e = EventEngine::new(&p, &classes());
+        assert!(run(&mut e, &[(9, 0.9); 10]).is_empty());
+        assert_eq!(run(&mut e, &[(9, 0.97); 10]).len(), 1);
+    }
+
+    #[test]
+    fn losing_the_face_for_300_ms_says_stop_once_and_recovers() {
+        let mut e = EventEngine::new(&Profile::default(), &classes());
+        assert_eq!(e.on_face(Some(0), 100_000), None);
+        assert_eq!(e.on_face(Some(0), 300_000), None);
+        assert_eq!(e.on_face(Some(0), 300_001), Some(Event::FaceLost { captured_at_us: 300_001 }));
+        assert_eq!(e.on_face(Some(0), 400_000), None);
+        assert!(e.face_is_lost());
+        assert_eq!(e.on_face(Some(450_000), 450_000), Some(Event::FaceBack { captured_at_us: 450_000 }));
+        // Never seen at all counts as lost.
+        let mut e = EventEngine::new(&Profile::default(), &classes());
+        assert!(matches!(e.on_face(None, 1), Some(Event::FaceLost { .. })));
+    }
+}

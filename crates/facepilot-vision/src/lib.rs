@@ -1,0 +1,20 @@
+//! facepilot's real-time path (DESIGN §7): frames → face → streaming recognizer → events.
+//!
+//! Layout: [`source`] (frame sources and recordings; [`camera`] behind the `camera` feature),
+//! [`face`] (detector, tracker, crop), [`stream`] (the windowed recognizer over cached frame
+//! features), [`events`] (thresholds, voting, tap/hold, cool-down, face-lost), [`pipeline`]
+//! (one frame through all of it), [`pilot`] (the demo's synthetic user), [`score`] (a session against
+//! the ground truth).
+
+pub mod camera;
+pub mod events;
+pub mod face;
+pub mod pilot;
+pub mod pipeline;
+pub mod score;
+pub mod source;
+pub mod stream;
+
+pub use events::{Event, EventEngine};
+pub use pipeline::{FaceMode, FrameOutput, Pipeline};
+pub use source::{Frame, FrameSource, Pace, SourceError, SourceOptions};

@@ -1,0 +1,263 @@
+//! Scoring a live session against the synthetic actor's ground truth: which performed gesture
+//! gave which command, commands nobody asked for, and the latencies (capture → sent, sent →
+//! ack, apex → executed: the paper's lap-time measure).
+
+use std::collections::BTreeMap;
+
+use facepilot_data::CLASSES;
+use facepilot_data::actor::Performance;
+use facepilot_protocol::command::Command;
+use serde::Serialize;
+
+/// A command the loop sent.
+#[derive(Debug, Clone)]
+pub struct Sent {
+    /// Its sequence number.
+    pub seq: u64,
+    /// The gesture that fired it (`None` for the face-lost `STOP`).
+    pub gesture: Option<String>,
+    /// The command.
+    pub command: Command,
+    /// The firing frame.
+    pub frame: u64,
+    /// Its capture time, µs.
+    pub captured_at_us: u64,
+    /// When it was handed to the link, µs.
+    pub sent_at_us: u64,
+}
+
+/// The robot's answer to a command.
+#[derive(Debug, Clone, Copy)]
+pub struct Acked {
+    /// When the robot executed it (server clock, the same machine here), µs.
+    pub executed_at_us: u64,
+    /// Sent → ack, µs.
+    pub round_trip_us: u64,
+    /// Refused by the robot's rules (e.g. PCK with nothing in reach).
+    pub refused: bool,
+}
+
+/// Everything a session recorded.
+#[derive(Debug, Clone, Default)]
+pub struct SessionLog {
+    /// Commands sent, in order.
+    pub sent: Vec<Sent>,
+    /// Answers by seq.
+    pub acks: BTreeMap<u64, Acked>,
+    /// Capture time of every frame, by index.
+    pub frame_times: Vec<u64>,
+    /// Recognizer time per frame, µs.
+    pub processing_us: Vec<u64>,
+    /// Wall time of the session, s.
+    pub wall_s: f64,
+    /// Face-lost stops.
+    pub face_lost: usize,
+    /// The course's time, when the robot finished it.
+    pub course_time_s: Option<f64>,
+    /// Gates passed / total, parcel delivered.
+    pub course: Option<(usize, usize, bool)>,
+}
+
+/// Median and 99th percentile, ms.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+}
+
+fn percentiles(mut v: Vec<f64>) -> Option<Percentiles> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    Some(Percentiles { p50: at(0.5), p99: at(0.99) })
+}
+
+/// The summary `demo` prints and writes as JSON.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Gestures the actor performed.
+    pub gestures_performed: usize,
+    /// Performed gestures whose command the robot executed, in order (0–1).
+    pub executed_ratio: f64,
+    /// Commands no gesture asked for (from neutral behaviour, a wrong class, a repeat).
+    pub false_commands: usize,
+    /// Performed gestures that gave no command.
+    pub missed: usize,
+    /// Performed gestures that gave another gesture's command.
+    pub wrong: usize,
+    /// Commands the robot refused by its rules (counted as executed: the robot ran them).
+    pub refused: usize,
+    /// Face-lost `STOP`s.
+    pub face_lost_stops: usize,
+    /// Frames per second over the session.
+    pub fps: f64,
+    /// Frames processed.
+    pub frames: usize,
+    /// Frame captured → command sent, ms.
+    pub detection_delay_ms: Option<Percentiles>,
+    /// Command sent → ack, ms.
+    pub round_trip_ms: Option<Percentiles>,
+    /// Gesture apex → command executed by the robot, ms.
+    pub apex_to_executed_ms: Option<Percentiles>,
+    /// Recognizer time per frame (face, crop, features, classify, events), ms.
+    pub recognizer_ms: Option<Percentiles>,
+    /// Share of one core the recognizer used (of 2 cores: half this).
+    pub recognizer_core_share: f64,
+    /// The course's time, s (when finished).
+    pub course_time_s: Option<f64>,
+    /// Gates passed, gates in the course, parcel delivered.
+    pub course: Option<(usize, usize, bool)>,
+    /// Performed gesture → the gesture whose command it gave (`none` if none): counts.
+    pub confusion: BTreeMap<String, BTreeMap<String, usize>>,
+    /// Every performed gesture, in order: (gesture, what it gave).
+    pub timeline: Vec<(String, String)>,
+}
+
+/// Scores `log`; `performances` is the ground truth (synthetic sources), else only the
+/// timings are filled in.
+pub fn summarise(log: &SessionLog, performances: Option<&[Performance]>) -> Summary {
+    let gesture_sent: Vec<&Sent> = log.sent.iter().filter(|s| s.gesture.is_some()).collect();
+    let mut used = vec![false; gesture_sent.len()];
+    let mut confusion: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
+    let mut timeline = Vec::new();
+    let (mut executed, mut missed, mut wrong) = (0, 0, 0);
+    let mut apex_ms = Vec::new();
+    let perf = performances.unwrap_or(&[]);
+    for p in perf {
+        let name = CLASSES[p.class].to_string();
+        // The first command fired from the gesture's onset to 400 ms after its end.
+        let (lo, hi) = (p.timing.onset - 2.0, p.end() + 12.0);
+        let hit = gesture_sent.iter().enumerate().find(|(i, s)| !used[*i] && (s.frame as f32) >= lo && (s.frame as f32) <= hi);
+        let gave = match hit {
+            Some((i, s)) => {
+                used[i] = true;
+                let g = s.gesture.clone().unwrap_or_default();
+                if g == name {
+                    if let Some(a) = log.acks.get(&s.seq) {
+                        executed += 1;
+                        let apex = p.timing.apex().round().max(0.0) as usize;
+                        if let Some(&t) = log.frame_times.get(apex) {
+                            apex_ms.push((a.executed_at_us as f64 - t as f64) / 1e3);
+                        }
+                    }
+                } else {
+                    wrong += 1;
+                }
+                g
+            }
+            None => {
+                missed += 1;
+                "none".to_string()
+            }
+        };
+        *confusion.entry(name.clone()).or_default().entry(gave.clone()).or_default() += 1;
+        timeline.push((name, gave));
+    }
+    let false_commands = if performances.is_some() { used.iter().filter(|u| !**u).count() } else { 0 };
+    let delays: Vec<f64> = log.sent.iter().map(|s| s.sent_at_us.saturating_sub(s.captured_at_us) as f64 / 1e3).collect();
+    let rtts: Vec<f64> = log.acks.values().map(|a| a.round_trip_us as f64 / 1e3).collect();
+    let proc_ms: Vec<f64> = log.processing_us.iter().map(|&u| u as f64 / 1e3).collect();
+    let busy_s = log.processing_us.iter().sum::<u64>() as f64 / 1e6;
+    Summary {
+        gestures_performed: perf.len(),
+        executed_ratio: if perf.is_empty() { 0.0 } else { executed as f64 / perf.len() as f64 },
+        false_commands,
+        missed,
+        wrong,
+        refused: log.acks.values().filter(|a| a.refused).count(),
+        face_lost_stops: log.face_lost,
+        fps: if log.wall_s > 0.0 { log.frame_times.len() as f64 / log.wall_s } else { 0.0 },
+        frames: log.frame_times.len(),
+        detection_delay_ms: percentiles(delays),
+        round_trip_ms: percentiles(rtts),
+        apex_to_executed_ms: percentiles(apex_ms),
+        recognizer_ms: percentiles(proc_ms),
+        recognizer_core_share: if log.wall_s > 0.0 { busy_s / log.wall_s } else { 0.0 },
+        course_time_s: log.course_time_s,
+        course: log.course,
+        confusion,
+        timeline,
+    }
+}
+
+impl Summary {
+    /// A human-readable report.
+    pub fn text(&self) -> String {
+        let p = |x: &Option<Percentiles>| match x {
+            Some(v) => format!("p50 {:.1} ms, p99 {:.1} ms", v.p50, v.p99),
+            None => "—".into(),
+        };
+        let mut s = String::new();
+        s.push_str(&format!(
+            "gestures performed {}: executed {:.1}% (missed {}, wrong {}), false commands {}, face-lost stops {}\n",
+            self.gestures_performed,
+            self.executed_ratio * 100.0,
+            self.missed,
+            self.wrong,
+            self.false_commands,
+            self.face_lost_stops
+        ));
+        s.push_str(&format!(
+            "{} frames at {:.1} FPS; recognizer {} per frame, {:.0}% of one core\n",
+            self.frames,
+            self.fps,
+            p(&self.recognizer_ms),
+            self.recognizer_core_share * 100.0
+        ));
+        s.push_str(&format!("detection delay (capture → sent): {}\n", p(&self.detection_delay_ms)));
+        s.push_str(&format!("round trip (sent → ack): {}\n", p(&self.round_trip_ms)));
+        s.push_str(&format!("apex → executed: {}\n", p(&self.apex_to_executed_ms)));
+        match (self.course_time_s, self.course) {
+            (Some(t), _) => s.push_str(&format!("course finished in {t:.1} s\n")),
+            (None, Some((g, n, d))) => s.push_str(&format!("course not finished: {g}/{n} gates, parcel delivered: {d}\n")),
+            _ => {}
+        }
+        if !self.confusion.is_empty() {
+            s.push_str("performed → gave:\n");
+            for (g, row) in &self.confusion {
+                let cells: Vec<String> = row.iter().map(|(k, n)| format!("{k} ×{n}")).collect();
+                s.push_str(&format!("  {g:<15} {}\n", cells.join(", ")));
+            }
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use facepilot_data::clip::Timing;
+
+    #[test]
+    fn commands_are_attributed_to_the_gestures_that_caused_them() {
+        let t = |onset| Timing { onset, rise: 3.0, hold: 6.0, fall: 3.0, intensity: 1.0 };
+        let perf = vec![Performance { class: 1, timing: t(30.0) }, Performance { class: 4, timing: t(90.0) }];
+        let sent = |seq, g: &str, frame| Sent {
+            seq,
+            gesture: Some(g.into()),
+            command: Command::Forward,
+            frame,
+            captured_at_us: frame * 33_333,
+            sent_at_us: frame * 33_333 + 2_000,
+        };
+        let mut log = SessionLog {
+            sent: vec![sent(1, "smile", 34), sent(2, "frown", 60), sent(3, "blink_right", 95)],
+            frame_times: (0..200).map(|i| i * 33_333).collect(),
+            wall_s: 200.0 / 30.0,
+            ..Default::default()
+        };
+        log.acks.insert(1, Acked { executed_at_us: 36 * 33_333, round_trip_us: 400, refused: false });
+        let s = summarise(&log, Some(&perf));
+        assert_eq!(s.gestures_performed, 2);
+        assert_eq!((s.executed_ratio, s.missed, s.wrong, s.false_commands), (0.5, 0, 1, 1));
+        assert_eq!(s.confusion["blink_left"]["blink_right"], 1);
+        // Apex of the smile is frame 36: executed exactly then.
+        assert_eq!(s.apex_to_executed_ms.unwrap().p50, 0.0);
+        assert_eq!(s.detection_delay_ms.unwrap().p50, 2.0);
+        assert!((s.fps - 30.0).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,393 @@
+//! Frame sources behind one trait, each frame timestamped at capture: the synthetic actor (the
+//! embedded default, with ground truth), an image folder, a recorded session, a camera
+//! (feature `camera`). `--record FILE` writes what any source produced, `replay:FILE` plays it.
+
+use std::io::{BufRead, BufReader, BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use facepilot_data::actor::{Actor, Script, Truth};
+use facepilot_protocol::time::now_us;
+use serde::{Deserialize, Serialize};
+
+/// One captured frame.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Interleaved RGB, `width × height × 3`.
+    pub rgb: Vec<u8>,
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Frame number from the start of the source.
+    pub index: u64,
+    /// Capture time, µs on the wall clock ([`now_us`]).
+    pub captured_at_us: u64,
+    /// What is really in it (synthetic sources).
+    pub truth: Option<Truth>,
+}
+
+/// Why a source cannot give frames.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// The source description is not one we know.
+    #[error("unknown source {0:?}: use synthetic[:SUBJECT], frames:DIR, video:FILE, replay:FILE or camera[:N]")]
+    Unknown(String),
+    /// A folder or file that is not there or not readable.
+    #[error("{path}: {message}")]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// A frame that cannot be decoded.
+    #[error("{path}: unreadable frame: {message}")]
+    BadFrame {
+        /// The frame's file.
+        path: PathBuf,
+        /// The decoder's words.
+        message: String,
+    },
+    /// A recording that is not one, or is cut short.
+    #[error("{path}: {message}")]
+    Replay {
+        /// The recording.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// Video files need a decoder this build does not have.
+    #[error("{0}: video decoding is not built into this facepilot; extract frames (e.g. `ffmpeg -i {0} DIR/%05d.png`) and use frames:DIR")]
+    NoVideo(PathBuf),
+    /// No camera (or the camera feature is off).
+    #[error("camera {index}: {message}")]
+    Camera {
+        /// Camera index.
+        index: u32,
+        /// Why not.
+        message: String,
+    },
+}
+
+/// A source of timestamped frames.
+pub trait FrameSource: Send {
+    /// The next frame; `Ok(None)` at the end of a finite source.
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError>;
+    /// Frames per second it delivers at (0 when unknown).
+    fn fps(&self) -> f32;
+    /// A short description.
+    fn describe(&self) -> String;
+    /// The synthetic actor behind it, if it has one (the demo's pilot steers it live).
+    fn actor_mut(&mut self) -> Option<&mut Actor> {
+        None
+    }
+}
+
+/// Paces a source to its frame rate, or not at all.
+#[derive(Debug, Clone, Copy)]
+pub enum Pace {
+    /// Deliver frames at the source's rate, as a camera would.
+    RealTime,
+    /// As fast as the consumer takes them.
+    Fast,
+}
+
+struct Pacer {
+    pace: Pace,
+    start: Option<Instant>,
+    fps: f32,
+}
+
+impl Pacer {
+    fn wait(&mut self, index: u64) {
+        if let Pace::RealTime = self.pace {
+            let start = *self.start.get_or_insert_with(Instant::now);
+            let due = start + Duration::from_secs_f64(index as f64 / self.fps as f64);
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+    }
+}
+
+/// The synthetic actor performing a script in front of a `size × size` camera at 30 FPS.
+pub struct SyntheticSource {
+    actor: Actor,
+    size: usize,
+    frames: u64,
+    index: u64,
+    pacer: Pacer,
+    subject: u64,
+}
+
+impl SyntheticSource {
+    /// `subject` performing `script` for `seconds`.
+    pub fn new(subject: u64, seed: u64, script: &Script, seconds: f32, size: usize, pace: Pace) -> Self {
+        Self {
+            actor: Actor::new(subject, seed, script),
+            size,
+            frames: (seconds * facepilot_data::clip::FPS).ceil() as u64,
+            index: 0,
+            pacer: Pacer { pace, start: None, fps: facepilot_data::clip::FPS },
+            subject,
+        }
+    }
+
+    /// The actor (its performances are the ground truth).
+    pub fn actor(&self) -> &Actor {
+        &self.actor
+    }
+}
+
+impl FrameSource for SyntheticSource {
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
+        if self.index >= self.frames {
+            return Ok(None);
+        }
+        self.pacer.wait(self.index);
+        let (rgb, truth) = self.actor.frame(self.index, self.size);
+        let f = Frame {
+            rgb,
+            width: self.size,
+            height: self.size,
+            index: self.index,
+            captured_at_us: now_us(),
+            truth: Some(truth),
+        };
+        self.index += 1;
+        Ok(Some(f))
+    }
+    fn fps(&self) -> f32 {
+        self.pacer.fps
+    }
+    fn describe(&self) -> String {
+        format!("synthetic actor (subject {}, {}² at 30 FPS)", self.subject, self.size)
+    }
+    fn actor_mut(&mut self) -> Option<&mut Actor> {
+        Some(&mut self.actor)
+    }
+}
+
+/// An image sequence: the PNG/JPEG files of a folder in name order.
+pub struct FolderSource {
+    dir: PathBuf,
+    files: Vec<PathBuf>,
+    index: u64,
+    pacer: Pacer,
+}
+
+impl FolderSource {
+    /// Lists `dir`; paced at `fps` when `pace` is real time.
+    pub fn open(dir: &Path, fps: f32, pace: Pace) -> Result<Self, SourceError> {
+        let rd = std::fs::read_dir(dir).map_err(|e| SourceError::Io { path: dir.to_path_buf(), message: e.to_string() })?;
+        let mut files: Vec<PathBuf> = rd
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                matches!(p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(), Some("png" | "jpg" | "jpeg"))
+            })
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(SourceError::Io { path: dir.to_path_buf(), message: "no PNG or JPEG frames in it".into() });
+        }
+        Ok(Self { dir: dir.to_path_buf(), files, index: 0, pacer: Pacer { pace, start: None, fps } })
+    }
+}
+
+impl FrameSource for FolderSource {
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
+        let Some(path) = self.files.get(self.index as usize).cloned() else { return Ok(None) };
+        self.pacer.wait(self.index);
+        let img = image::open(&path)
+            .map_err(|e| SourceError::BadFrame { path: path.clone(), message: e.to_string() })?
+            .to_rgb8();
+        let f = Frame {
+            width: img.width() as usize,
+            height: img.height() as usize,
+            rgb: img.into_raw(),
+            index: self.index,
+            captured_at_us: now_us(),
+            truth: None,
+        };
+        self.index += 1;
+        Ok(Some(f))
+    }
+    fn fps(&self) -> f32 {
+        self.pacer.fps
+    }
+    fn describe(&self) -> String {
+        format!("{} frames from {}", self.files.len(), self.dir.display())
+    }
+}
+
+/// A recorded frame's header line in a recording.
+#[derive(Debug, Serialize, Deserialize)]
+struct RecordedFrame {
+    index: u64,
+    width: usize,
+    height: usize,
+    /// µs after the first frame.
+    t_us: u64,
+    /// `[cx, cy, side]` of the true face crop, when known.
+    face: Option<[f32; 3]>,
+    performing: Option<usize>,
+}
+
+const MAGIC: &str = "facepilot-recording 1";
+
+/// Writes frames to a recording: a `MAGIC` line, then per frame a JSON header line and its
+/// raw RGB bytes.
+pub struct Recorder {
+    out: BufWriter<std::fs::File>,
+    path: PathBuf,
+    first_us: Option<u64>,
+}
+
+impl Recorder {
+    /// Creates `path`.
+    pub fn create(path: &Path) -> Result<Self, SourceError> {
+        let err = |e: std::io::Error| SourceError::Io { path: path.to_path_buf(), message: e.to_string() };
+        let mut out = BufWriter::new(std::fs::File::create(path).map_err(err)?);
+        writeln!(out, "{MAGIC}").map_err(err)?;
+        Ok(Self { out, path: path.to_path_buf(), first_us: None })
+    }
+
+    /// Appends a frame.
+    pub fn write(&mut self, f: &Frame) -> Result<(), SourceError> {
+        let first = *self.first_us.get_or_insert(f.captured_at_us);
+        let h = RecordedFrame {
+            index: f.index,
+            width: f.width,
+            height: f.height,
+            t_us: f.captured_at_us.saturating_sub(first),
+            face: f.truth.as_ref().map(|t| [t.face.0, t.face.1, t.face.2]),
+            performing: f.truth.as_ref().and_then(|t| t.performing),
+        };
+        let err = |e: std::io::Error| SourceError::Io { path: self.path.clone(), message: e.to_string() };
+        writeln!(self.out, "{}", serde_json::to_string(&h).unwrap_or_default()).map_err(err)?;
+        self.out.write_all(&f.rgb).map_err(err)
+    }
+
+    /// Flushes the file.
+    pub fn finish(mut self) -> Result<(), SourceError> {
+        self.out.flush().map_err(|e| SourceError::Io { path: self.path.clone(), message: e.to_string() })
+    }
+}
+
+/// Plays a recording back with its original timing (or as fast as possible).
+pub struct ReplaySource {
+    input: BufReader<std::fs::File>,
+    path: PathBuf,
+    pace: Pace,
+    start: Option<Instant>,
+    frames: u64,
+}
+
+impl ReplaySource {
+    /// Opens `path`, checking it is a recording.
+    pub fn open(path: &Path, pace: Pace) -> Result<Self, SourceError> {
+        let f = std::fs::File::open(path).map_err(|e| SourceError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        let mut input = BufReader::new(f);
+        let mut first = String::new();
+        input.read_line(&mut first).map_err(|e| SourceError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        if first.trim_end() != MAGIC {
+            return Err(SourceError::Replay { path: path.to_path_buf(), message: "not a facepilot recording".into() });
+        }
+        Ok(Self { input, path: path.to_path_buf(), pace, start: None, frames: 0 })
+    }
+}
+
+impl FrameSource for ReplaySource {
+    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
+        let bad = |m: String| SourceError::Replay { path: self.path.clone(), message: m };
+        let mut line = String::new();
+        let n = self.input.read_line(&mut line).map_err(|e| bad(e.to_string()))?;
+        if n == 0 {
+            return Ok(None);
+        }
+        let h: RecordedFrame =
+            serde_json::from_str(line.trim_end()).map_err(|e| bad(format!("frame {}: bad header: {e}", self.frames)))?;
+        if h.width == 0 || h.height == 0 || h.width * h.height > 16 << 20 {
+            return Err(bad(format!("frame {}: impossible size {}×{}", self.frames, h.width, h.height)));
+        }
+        let mut rgb = vec![0u8; h.width * h.height * 3];
+        self.input
+            .read_exact(&mut rgb)
+            .map_err(|_| bad(format!("frame {}: cut short (the recording is truncated)", self.frames)))?;
+        if let Pace::RealTime = self.pace {
+            let start = *self.start.get_or_insert_with(Instant::now);
+            let due = start + Duration::from_micros(h.t_us);
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        self.frames += 1;
+        Ok(Some(Frame {
+            rgb,
+            width: h.width,
+            height: h.height,
+            index: h.index,
+            captured_at_us: now_us(),
+            truth: h.face.map(|f| Truth { face: (f[0], f[1], f[2]), performing: h.performing }),
+        }))
+    }
+    fn fps(&self) -> f32 {
+        30.0
+    }
+    fn describe(&self) -> String {
+        format!("replay of {}", self.path.display())
+    }
+}
+
+/// Options for [`open`].
+#[derive(Debug, Clone)]
+pub struct SourceOptions {
+    /// Real time or as fast as possible.
+    pub pace: Pace,
+    /// Seconds the synthetic actor performs.
+    pub seconds: f32,
+    /// Its script (default: random).
+    pub script: Option<Script>,
+    /// Seed of the synthetic actor's look and behaviour.
+    pub seed: u64,
+    /// Side of the synthetic camera's frames.
+    pub size: usize,
+    /// Frame rate of image folders.
+    pub folder_fps: f32,
+}
+
+impl Default for SourceOptions {
+    fn default() -> Self {
+        Self { pace: Pace::RealTime, seconds: 60.0, script: None, seed: 0, size: 160, folder_fps: 30.0 }
+    }
+}
+
+/// Opens a source from its description: `synthetic[:SUBJECT]`, `frames:DIR`, `video:FILE`,
+/// `replay:FILE`, `camera[:N]`.
+pub fn open(spec: &str, o: &SourceOptions) -> Result<Box<dyn FrameSource>, SourceError> {
+    let (kind, arg) = spec.split_once(':').unwrap_or((spec, ""));
+    match kind {
+        "synthetic" => {
+            let subject = if arg.is_empty() { 90_000 } else { arg.parse().map_err(|_| SourceError::Unknown(spec.into()))? };
+            let script = o.script.clone().unwrap_or_else(|| Script::random(o.seconds, o.seed));
+            Ok(Box::new(SyntheticSource::new(subject, o.seed, &script, o.seconds, o.size, o.pace)))
+        }
+        "frames" if !arg.is_empty() => Ok(Box::new(FolderSource::open(Path::new(arg), o.folder_fps, o.pace)?)),
+        "replay" if !arg.is_empty() => Ok(Box::new(ReplaySource::open(Path::new(arg), o.pace)?)),
+        "video" if !arg.is_empty() => {
+            let p = PathBuf::from(arg);
+            if !p.is_file() {
+                return Err(SourceError::Io { path: p, message: "no such file".into() });
+            }
+            Err(SourceError::NoVideo(p))
+        }
+        "camera" => {
+            let index = if arg.is_empty() { 0 } else { arg.parse().map_err(|_| SourceError::Unknown(spec.into()))? };
+            crate::camera::open(index)
+        }
+        _ => Err(SourceError::Unknown(spec.into())),
+    }
+}

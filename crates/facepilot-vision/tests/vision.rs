@@ -1,0 +1,122 @@
+//! The detector on a real photograph, the sources' errors, recordings, and the streaming
+//! recognizer against the batch network.
+
+use std::path::Path;
+
+use facepilot_data::actor::Script;
+use facepilot_model::engine::FastGba;
+use facepilot_model::infer::{cpu, softmax_row, values};
+use facepilot_model::{Gba, GbaConfig};
+use facepilot_vision::source::{self, FrameSource, Recorder, ReplaySource, SyntheticSource};
+use facepilot_vision::stream::StreamingRecognizer;
+use facepilot_vision::{Pace, SourceError, SourceOptions};
+
+#[test]
+fn the_detector_finds_the_faces_in_a_real_photograph() {
+    // rustface's own test photo (a group of people), shipped with the crate.
+    let img = image::open(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/seetaface_test.png")).unwrap().to_rgb8();
+    let mut d = facepilot_vision::face::FaceDetector::new().unwrap();
+    d.max_side = 4000; // the faces are small: detect at full resolution
+    let faces = d.detect(img.as_raw(), img.width() as usize, img.height() as usize);
+    assert!(faces.len() >= 20, "found {} faces", faces.len());
+    for f in &faces {
+        assert!(f.w > 10.0 && f.x >= -5.0 && f.x + f.w <= img.width() as f32 + 5.0);
+    }
+    // Nothing in a blank frame.
+    assert!(d.detect(&vec![128u8; 200 * 200 * 3], 200, 200).is_empty());
+}
+
+#[test]
+fn sources_name_what_is_wrong() {
+    let o = SourceOptions::default();
+    let err = |spec: &str| source::open(spec, &o).err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(err("frames:/no/such/folder").contains("/no/such/folder"));
+    assert!(err("webcam").contains("unknown source"));
+    assert!(err("camera:0").starts_with("camera 0:"));
+    assert!(err("replay:/no/such/file").contains("/no/such/file"));
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    assert!(err(&format!("frames:{}", empty.display())).contains("no PNG or JPEG"));
+    let video = dir.path().join("clip.mp4");
+    std::fs::write(&video, b"not really").unwrap();
+    assert!(err(&format!("video:{}", video.display())).contains("frames:DIR"));
+    // A folder with a good frame, then a broken one: the first plays, the second is an error.
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    image::RgbImage::from_pixel(32, 24, image::Rgb([10, 20, 30])).save(frames.join("000.png")).unwrap();
+    std::fs::write(frames.join("001.png"), b"\x89PNG garbage").unwrap();
+    let mut s = source::open(&format!("frames:{}", frames.display()), &SourceOptions { pace: Pace::Fast, ..o.clone() }).unwrap();
+    let f = s.next_frame().unwrap().unwrap();
+    assert_eq!((f.width, f.height, f.rgb[..3].to_vec()), (32, 24, vec![10, 20, 30]));
+    match s.next_frame() {
+        Err(SourceError::BadFrame { path, .. }) => assert!(path.ends_with("001.png")),
+        other => panic!("expected a bad frame, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_recording_replays_the_same_frames_and_a_cut_one_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("session.fprec");
+    let script = Script::parse("0.2 smile").unwrap();
+    let mut src = SyntheticSource::new(90_000, 1, &script, 0.5, 64, Pace::Fast);
+    let mut rec = Recorder::create(&path).unwrap();
+    let mut frames = Vec::new();
+    while let Some(f) = src.next_frame().unwrap() {
+        rec.write(&f).unwrap();
+        frames.push(f);
+    }
+    rec.finish().unwrap();
+    assert_eq!(frames.len(), 15);
+    let mut rep = ReplaySource::open(&path, Pace::Fast).unwrap();
+    for f in &frames {
+        let g = rep.next_frame().unwrap().unwrap();
+        assert_eq!((g.index, &g.rgb, g.truth.as_ref().map(|t| t.face)), (f.index, &f.rgb, f.truth.as_ref().map(|t| t.face)));
+    }
+    assert!(rep.next_frame().unwrap().is_none());
+    // Truncated in the middle of a frame.
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() - 100]).unwrap();
+    let mut rep = ReplaySource::open(&path, Pace::Fast).unwrap();
+    let mut result = Ok(None);
+    for _ in 0..20 {
+        result = rep.next_frame().map(|f| f.map(|f| f.index));
+        if !matches!(result, Ok(Some(_))) {
+            break;
+        }
+    }
+    assert!(result.unwrap_err().to_string().contains("truncated"));
+    std::fs::write(&path, b"hello\n").unwrap();
+    assert!(ReplaySource::open(&path, Pace::Fast).err().unwrap().to_string().contains("not a facepilot recording"));
+}
+
+#[test]
+fn the_streaming_recognizer_matches_the_network_on_each_window() {
+    let config = GbaConfig::new().with_width(0.5).with_image_size(48).with_frames(4).with_frame_stride(2);
+    let net = Gba::new(&config, &cpu()).unwrap();
+    let mut stream = StreamingRecognizer::new(config.clone(), &net);
+    assert_eq!(stream.span(), 7);
+    let script = Script::parse("0.1 mouth_open").unwrap();
+    let mut src = SyntheticSource::new(90_002, 3, &script, 0.5, 48, Pace::Fast);
+    let mut crops = Vec::new();
+    let fast = FastGba::new(&net);
+    while let Some(f) = src.next_frame().unwrap() {
+        let probs = stream.push(&f.rgb);
+        crops.push(f.rgb);
+        let n = crops.len();
+        assert_eq!(probs.is_some(), n >= 7);
+        if let Some(p) = probs {
+            // The batch network on the same window: frames n-7, n-5, n-3, n-1.
+            let mut x = vec![0f32; 4 * 3 * 48 * 48];
+            for (k, i) in (n - 7..n).step_by(2).enumerate() {
+                facepilot_data::preprocess::normalise_into(&crops[i], 48, &mut x[k * 3 * 48 * 48..(k + 1) * 3 * 48 * 48]);
+            }
+            let t = facepilot_model::infer::clip_tensor(x, &[1, 4, 3, 48, 48], &cpu()).unwrap();
+            let want = softmax_row(&values(fast.forward(t)));
+            for (a, b) in p.iter().zip(&want) {
+                assert!((a - b).abs() < 1e-4, "{p:?} vs {want:?}");
+            }
+        }
+    }
+}

@@ -1,0 +1,136 @@
+//! `facepilot demo`: the whole system in one process with no set-up — the simulator on a
+//! loopback port, the synthetic actor (a pilot choosing gestures from what the robot does, or
+//! a fixed `--script`), the face detector/tracker, the streaming recognizer, the link — ending
+//! with a summary (and `--json FILE`).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use facepilot_data::actor::Script;
+use facepilot_protocol::bindings::Profile;
+use facepilot_protocol::server::ServerConfig;
+use facepilot_protocol::{Client, ClientConfig};
+use facepilot_sim::{Arena, World, server::start};
+use facepilot_vision::pilot::Pilot;
+use facepilot_vision::score::summarise;
+use facepilot_vision::source::SyntheticSource;
+use facepilot_vision::{FaceMode, FrameSource, Pace, Pipeline};
+
+use super::eval::load_model;
+use super::live::{LoopOptions, run_loop, wait_connected};
+use super::runtime;
+
+/// Which face boxes the recognizer uses.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum FaceArg {
+    /// The SeetaFace detector (every --detect-every frames) and the tracker.
+    Detector,
+    /// The synthetic frames' true face box (the detector misses rolled heads; see README).
+    Truth,
+}
+
+/// Arguments of `facepilot demo`.
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// No window (this build has none yet: the demo always prints its log).
+    #[arg(long)]
+    headless: bool,
+    /// Stop after this many seconds (default: when the course is done, at most 180 s).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// A fixed script (`<seconds> <gesture>` per line) instead of the pilot.
+    #[arg(long)]
+    script: Option<PathBuf>,
+    /// Write the summary here as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Only the summary.
+    #[arg(long, short)]
+    quiet: bool,
+    /// The model folder.
+    #[arg(long, default_value = "models/default")]
+    model: PathBuf,
+    /// A bindings profile (TOML); default: DESIGN §2.
+    #[arg(long)]
+    profile: Option<PathBuf>,
+    /// Face boxes from the detector or the synthetic ground truth.
+    #[arg(long, value_enum, default_value_t = FaceArg::Truth)]
+    face: FaceArg,
+    /// Frames between two detections.
+    #[arg(long, default_value_t = 3)]
+    detect_every: u64,
+    /// The actor's subject id (ids ≥ 90000 are never used for training).
+    #[arg(long, default_value_t = 90_001)]
+    subject: u64,
+    /// Seed of the actor's look and behaviour.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Frames as fast as they can be processed instead of 30 FPS (latencies then mean little).
+    #[arg(long)]
+    fast: bool,
+    /// Record the frames (replay:FILE plays them back).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// No per-event log.
+    #[arg(long)]
+    no_log: bool,
+}
+
+/// Runs `facepilot demo`.
+pub fn run(a: DemoArgs) -> Result<()> {
+    // One core for the recognizer, the other for the actor's renderer, the link and the sim.
+    facepilot_model::infer::set_threads(1);
+    let (config, net) = load_model(&a.model)?;
+    let profile = match &a.profile {
+        Some(p) => Profile::load(p).with_context(|| format!("loading {}", p.display()))?,
+        None => Profile::default(),
+    };
+    let mode = match a.face {
+        FaceArg::Detector => FaceMode::Detector { every: a.detect_every },
+        FaceArg::Truth => FaceMode::Truth,
+    };
+    let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?;
+    let (script, pilot) = match &a.script {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            (Script::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?, None)
+        }
+        None => (Script::default(), Some(Pilot::default())),
+    };
+    let seconds = a.duration.unwrap_or(if pilot.is_some() { 180.0 } else { script.duration_s() as f64 + 1.0 });
+    let pace = if a.fast { Pace::Fast } else { Pace::RealTime };
+    let mut source = SyntheticSource::new(a.subject, a.seed, &script, seconds as f32, 160, pace);
+
+    let rt = runtime()?;
+    let _guard = rt.enter();
+    let names = vec!["r0".to_string()];
+    let arena = Arena::with_course("gates").map_err(anyhow::Error::msg)?;
+    let mut sc = ServerConfig::new(names.clone());
+    sc.port = 0;
+    let sim = rt.block_on(start(World::new(arena, &names), sc)).context("starting the simulator")?;
+    let port = sim.server.ports[0].tcp;
+    let addr = format!("127.0.0.1:{port}");
+    let quiet = a.quiet;
+    if !quiet {
+        eprintln!("simulator on {addr}; {}; model {}; face: {:?}", source.describe(), a.model.display(), a.face);
+        if !a.headless {
+            eprintln!("(no window in this build: the log below is the demo)");
+        }
+    }
+    let mut cc = ClientConfig::new(addr, "demo", "r0");
+    cc.subscribe = true; // the pilot watches the robot's state
+    let mut client = Client::start(cc);
+    wait_connected(&mut client, Duration::from_secs(5))?;
+    let opts = LoopOptions { duration_s: Some(seconds), print: !quiet && !a.no_log, record: a.record.as_deref(), pilot };
+    let (log, _) = run_loop(&mut source, &mut pipeline, &mut client, opts)?;
+    client.shutdown();
+    let _ = rt.block_on(sim.shutdown());
+    let summary = summarise(&log, Some(&source.actor().performances));
+    if let Some(p) = &a.json {
+        std::fs::write(p, serde_json::to_string_pretty(&summary)?).with_context(|| format!("writing {}", p.display()))?;
+    }
+    println!("{}", summary.text());
+    Ok(())
+}

@@ -1,0 +1,112 @@
+//! `facepilot eval`: a trained model on a data folder — accuracy, the per-class table, the
+//! confusion matrix (CSV and PNG), the training curves, per-subject and per-lighting accuracy.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use facepilot_model::engine::FastGba;
+use facepilot_model::infer::cpu;
+use facepilot_model::{Gba, GbaConfig};
+use facepilot_train::train::{predict_windows, read_metrics};
+use facepilot_train::{ClipSet, Evaluation, Sampling, plot};
+
+use super::Common;
+
+/// Arguments of `facepilot eval`.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// A model folder (model.safetensors or best.safetensors + config.json) or a weights file.
+    #[arg(long, default_value = "models/default")]
+    model: PathBuf,
+    /// The data: ROOT/<class>/<clip>/<frame>.png (+ subjects.csv, clips.jsonl).
+    #[arg(long)]
+    data: PathBuf,
+    /// Where to write report.md, report.json, confusion.csv/.png and curves.png.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Clips per inference batch.
+    #[arg(long, default_value_t = 16)]
+    batch: usize,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// The weights file of a model folder (or the file itself).
+pub fn weights_of(model: &Path) -> Result<PathBuf> {
+    if model.is_file() {
+        return Ok(model.to_path_buf());
+    }
+    if !model.is_dir() {
+        bail!("{}: no such model folder or weights file", model.display());
+    }
+    for name in ["model.safetensors", "best.safetensors"] {
+        let p = model.join(name);
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    bail!("{}: no model.safetensors or best.safetensors in it", model.display())
+}
+
+/// Loads a model folder: its config and network (validation mode, plain CPU device).
+pub fn load_model(model: &Path) -> Result<(GbaConfig, Gba)> {
+    let w = weights_of(model)?;
+    Gba::load(&w, &cpu()).with_context(|| format!("loading {}", w.display()))
+}
+
+/// Runs `facepilot eval`.
+pub fn run(a: EvalArgs) -> Result<()> {
+    a.common.apply();
+    let (config, net) = load_model(&a.model)?;
+    let sampling = Sampling { frames: config.frames, stride: config.frame_stride };
+    let classes = config.classes();
+    let quiet = a.common.quiet || a.common.json;
+    let set = ClipSet::load(&a.data, Some(&classes), config.image_size, sampling.span(), &|done, total| {
+        if !quiet && (done % 100 == 0 || done == total) {
+            eprint!("\rloading {done}/{total} clips");
+        }
+    })
+    .with_context(|| format!("loading {}", a.data.display()))?;
+    if !quiet {
+        eprintln!();
+        if !set.skipped.is_empty() {
+            eprintln!("skipped {} clip folders (e.g. {}: {})", set.skipped.len(), set.skipped[0].0, set.skipped[0].1);
+        }
+    }
+    let fast = FastGba::new(&net);
+    let idx: Vec<usize> = (0..set.clips.len()).collect();
+    let t0 = std::time::Instant::now();
+    let logits = predict_windows(&fast, &set, sampling, &idx, a.batch);
+    let seconds = t0.elapsed().as_secs_f64();
+    let e = Evaluation::compute(&set, &idx, &logits);
+
+    if let Some(out) = &a.out {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let w = |name: &str, text: String| {
+            let p = out.join(name);
+            std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+        };
+        w("report.md", format!("# Evaluation of {} on {}\n\n{}", a.model.display(), a.data.display(), e.markdown()))?;
+        w("report.json", serde_json::to_string_pretty(&e)?)?;
+        w("confusion.csv", e.confusion_csv())?;
+        plot::confusion_png(&e, &out.join("confusion.png"))?;
+        let metrics = if a.model.is_dir() { a.model.join("metrics.csv") } else { a.model.with_file_name("metrics.csv") };
+        if metrics.is_file() {
+            let history = read_metrics(&metrics)?;
+            plot::curves_png(&history, &out.join("curves.png"))?;
+        }
+    }
+    if a.common.json {
+        let mut v = serde_json::to_value(&e)?;
+        v["seconds"] = serde_json::json!(seconds);
+        println!("{v}");
+    } else {
+        println!("{}", e.markdown());
+        println!("{} clips in {seconds:.1} s", e.clips);
+        if let Some(out) = &a.out {
+            println!("report, confusion matrix and curves in {}", out.display());
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,190 @@
+//! The real-time loop shared by `control --source` and `demo`: frames → recognizer → events →
+//! commands over the link, acks and robot state back; optionally a pilot steering the
+//! synthetic actor from the robot's state. Runs on the calling thread; the link lives on the
+//! tokio runtime the caller entered.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use facepilot_data::CLASSES;
+use facepilot_protocol::message::RobotState;
+use facepilot_protocol::{AckStatus, Client, ClientEvent, Command, now_us};
+use facepilot_vision::pilot::{Phase, Pilot};
+use facepilot_vision::score::{Acked, Sent, SessionLog};
+use facepilot_vision::source::Recorder;
+use facepilot_vision::{Event, FrameSource, Pipeline};
+
+/// How the loop runs.
+pub struct LoopOptions<'a> {
+    /// Stop after this many seconds.
+    pub duration_s: Option<f64>,
+    /// A line per event on stderr.
+    pub print: bool,
+    /// Record the frames here.
+    pub record: Option<&'a Path>,
+    /// Steer the synthetic actor from the robot's state.
+    pub pilot: Option<Pilot>,
+}
+
+fn line(t0: Instant, text: &str) {
+    eprintln!("[{:>6.2} s] {text}", t0.elapsed().as_secs_f64());
+}
+
+/// Waits up to `timeout` for the link to come up.
+pub fn wait_connected(client: &mut Client, timeout: Duration) -> Result<()> {
+    let until = Instant::now() + timeout;
+    while Instant::now() < until {
+        match client.try_event() {
+            Some(ClientEvent::Connected(_)) => return Ok(()),
+            Some(ClientEvent::ServerError(e)) => anyhow::bail!("the server refused us: {}: {}", e.code, e.message),
+            Some(_) => {}
+            None => std::thread::sleep(Duration::from_millis(5)),
+        }
+    }
+    anyhow::bail!("no connection to the robot within {:.0} s", timeout.as_secs_f64())
+}
+
+/// Runs the loop until the source ends, the duration passes or the pilot is done.
+pub fn run_loop(
+    source: &mut dyn FrameSource,
+    pipeline: &mut Pipeline,
+    client: &mut Client,
+    opts: LoopOptions,
+) -> Result<(SessionLog, Option<RobotState>)> {
+    let mut log = SessionLog::default();
+    let mut recorder = opts.record.map(Recorder::create).transpose().context("opening the recording")?;
+    let mut pilot = opts.pilot;
+    let mut state: Option<RobotState> = None;
+    let mut pending: Option<u64> = None; // the pilot's last command, until acked
+    let mut idle_since: Option<u64> = None; // frame the actor became free
+    let mut done_at: Option<Instant> = None;
+    let t0 = Instant::now();
+    loop {
+        if let Some(d) = opts.duration_s
+            && t0.elapsed().as_secs_f64() >= d
+        {
+            break;
+        }
+        if done_at.is_some_and(|t| t.elapsed() > Duration::from_millis(1500)) {
+            break;
+        }
+        let Some(frame) = source.next_frame()? else { break };
+        if let Some(r) = recorder.as_mut() {
+            r.write(&frame)?;
+        }
+        log.frame_times.push(frame.captured_at_us);
+        let out = pipeline.process(&frame);
+        log.processing_us.push(out.processing_us);
+        for ev in &out.events {
+            let (gesture, command, prob) = match ev {
+                Event::Gesture { gesture, command: Some(c), probability, .. } => (Some(gesture.clone()), *c, *probability),
+                Event::Gesture { gesture, command: None, probability, .. } => {
+                    if opts.print {
+                        line(t0, &format!("{gesture} (p {probability:.2}): no command bound"));
+                    }
+                    continue;
+                }
+                Event::FaceLost { .. } => {
+                    log.face_lost += 1;
+                    (None, Command::Stop, 1.0)
+                }
+                Event::FaceBack { .. } => {
+                    if opts.print {
+                        line(t0, "face back");
+                    }
+                    continue;
+                }
+            };
+            let seq = client.send(command, gesture.as_deref().map(|g| (g, prob)), Some(frame.captured_at_us));
+            let sent_at_us = now_us();
+            if opts.print {
+                match &gesture {
+                    Some(g) => line(t0, &format!("{g} (p {prob:.2}) → {command}  seq {seq}")),
+                    None => line(t0, &format!("FACE LOST → {command}  seq {seq}")),
+                }
+            }
+            pending = Some(seq);
+            log.sent.push(Sent { seq, gesture, command, frame: frame.index, captured_at_us: frame.captured_at_us, sent_at_us });
+        }
+        while let Some(ev) = client.try_event() {
+            match ev {
+                ClientEvent::Ack { ack, command, round_trip_us, .. } => {
+                    if ack.status == AckStatus::Duplicate {
+                        continue;
+                    }
+                    let refused = ack.status == AckStatus::Rejected;
+                    log.acks.insert(ack.seq, Acked { executed_at_us: ack.executed_at_us, round_trip_us, refused });
+                    if opts.print {
+                        let why = ack.reason.as_deref().map(|r| format!(" ({r})")).unwrap_or_default();
+                        line(t0, &format!("  ack {command} seq {} {:?}{why} in {:.2} ms", ack.seq, ack.status, round_trip_us as f64 / 1e3));
+                    }
+                    if pending == Some(ack.seq) {
+                        pending = None;
+                    }
+                    state = Some(ack.state);
+                }
+                ClientEvent::State(s) => state = Some(s),
+                ClientEvent::LinkLost(_) if opts.print => line(t0, "link lost; reconnecting"),
+                ClientEvent::Dropped { seq, command, reason } => {
+                    if opts.print {
+                        line(t0, &format!("  {command} seq {seq} dropped: {reason}"));
+                    }
+                    if pending == Some(seq) {
+                        pending = None;
+                    }
+                }
+                _ => {}
+            }
+        }
+        // The pilot chooses the next gesture once the last one is over and answered.
+        if let (Some(p), Some(s)) = (pilot.as_mut(), state.as_ref())
+            && let Some(actor) = source.actor_mut()
+        {
+            let f = frame.index;
+            let busy = actor.performances.last().is_some_and(|q| (f as f32) < q.end() + 10.0);
+            if busy || pending.is_some() {
+                idle_since = None;
+            } else {
+                let since = *idle_since.get_or_insert(f);
+                // Let the robot's state catch up (state arrives at 10 Hz) before deciding.
+                if f >= since + 4 {
+                    idle_since = None;
+                    match p.decide(s) {
+                        Some(g) => {
+                            let class = CLASSES.iter().position(|c| *c == g).unwrap_or(0);
+                            actor.perform(class, f as f32 + 2.0);
+                        }
+                        None if p.phase == Phase::Done => {
+                            done_at.get_or_insert_with(Instant::now);
+                        }
+                        None => {}
+                    }
+                }
+            }
+        }
+    }
+    // Let the last acks arrive.
+    let until = Instant::now() + Duration::from_millis(500);
+    while Instant::now() < until && log.sent.iter().any(|s| !log.acks.contains_key(&s.seq)) {
+        match client.try_event() {
+            Some(ClientEvent::Ack { ack, round_trip_us, .. }) if ack.status != AckStatus::Duplicate => {
+                let refused = ack.status == AckStatus::Rejected;
+                log.acks.insert(ack.seq, Acked { executed_at_us: ack.executed_at_us, round_trip_us, refused });
+                state = Some(ack.state);
+            }
+            Some(ClientEvent::State(s)) => state = Some(s),
+            Some(_) => {}
+            None => std::thread::sleep(Duration::from_millis(2)),
+        }
+    }
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
+    log.wall_s = t0.elapsed().as_secs_f64();
+    if let Some(c) = state.as_ref().and_then(|s| s.course.as_ref()) {
+        log.course = Some((c.gates_passed, c.gates_total, c.delivered));
+        log.course_time_s = c.lap_time_s;
+    }
+    Ok((log, state))
+}

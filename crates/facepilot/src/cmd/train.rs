@@ -1,0 +1,329 @@
+//! `facepilot train`: trains the GBA network on a FaceGest-style folder, once or k-fold.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use facepilot_model::GbaConfig;
+use facepilot_train::cv::{self, SplitKind};
+use facepilot_train::train::predict_windows;
+use facepilot_train::{ClipSet, Evaluation, Init, Progress, Sampling, TrainOptions, train_run};
+use serde_json::json;
+
+use super::Common;
+
+/// How clips are divided into folds and hold-outs.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Split {
+    /// No subject in both parts (needs subjects.csv).
+    Subject,
+    /// Each class spread evenly (the paper's 5-fold).
+    Stratified,
+}
+
+/// Arguments of `facepilot train`.
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// The data: ROOT/<class>/<clip>/<frame>.png (+ subjects.csv), e.g. from `facepilot gen`.
+    #[arg(long)]
+    data: PathBuf,
+    /// The run folder: best/last checkpoints, config.json, metrics.csv (fold_<k>/ for --folds).
+    #[arg(long)]
+    out: PathBuf,
+    /// A separate validation folder for early stopping; without it a fifth of --data is held out.
+    #[arg(long)]
+    val_data: Option<PathBuf>,
+    /// k-fold cross-validation: train k models, report the mean ± std on the held-out folds.
+    #[arg(long, default_value_t = 1)]
+    folds: usize,
+    /// How folds and hold-outs divide the clips.
+    #[arg(long, value_enum, default_value_t = Split::Subject)]
+    split: Split,
+    /// Most epochs (early stopping usually ends sooner).
+    #[arg(long, default_value_t = 40)]
+    epochs: usize,
+    /// Epochs without a better validation loss before stopping.
+    #[arg(long, default_value_t = 6)]
+    patience: usize,
+    /// Input side in pixels (frames are resized to it).
+    #[arg(long, default_value_t = 80)]
+    size: usize,
+    /// Frames per window (T).
+    #[arg(long, default_value_t = 8)]
+    frames: usize,
+    /// Source frames between two sampled frames (the live stream uses the same).
+    #[arg(long, default_value_t = 2)]
+    stride: usize,
+    /// GhostNet width (0.5, 1.0, 1.3, …).
+    #[arg(long, default_value_t = 0.5)]
+    width: f64,
+    /// Clips per step.
+    #[arg(long, default_value_t = 16)]
+    batch: usize,
+    /// Peak learning rate of the clip epochs (Adam, cosine decay); frame pre-training uses twice it.
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Steps per epoch (0 = one pass over the training clips).
+    #[arg(long, default_value_t = 0)]
+    steps_per_epoch: usize,
+    /// Seed of splits, sampling and augmentation.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Classes to use (comma-separated), in logit order; default: every DESIGN §2 class present.
+    #[arg(long, value_delimiter = ',')]
+    classes: Option<Vec<String>>,
+    /// Start the backbone from a bare timm GhostNet safetensors file.
+    #[arg(long)]
+    init_backbone: Option<PathBuf>,
+    /// Go on from the run folder's last checkpoint (Adam's moments restart).
+    #[arg(long)]
+    resume: bool,
+    /// No augmentation.
+    #[arg(long)]
+    no_augment: bool,
+    /// Epochs of frame pre-training (single apex frames) before the clip epochs; 0 = none.
+    #[arg(long, default_value_t = 30)]
+    pretrain_epochs: usize,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// Prints progress: a rewritten line on a terminal, one line per epoch otherwise.
+struct Reporter {
+    tty: bool,
+    quiet: bool,
+    prefix: String,
+}
+
+impl Reporter {
+    fn report(&self, p: Progress) {
+        if self.quiet {
+            return;
+        }
+        match p {
+            Progress::Step { epoch, step, steps, loss, clips_per_s } if self.tty => {
+                let done = step * 24 / steps.max(1);
+                eprint!(
+                    "\r{}epoch {epoch:>3} [{}{}] {step}/{steps} loss {loss:.4} {clips_per_s:.1} clips/s   ",
+                    self.prefix,
+                    "#".repeat(done),
+                    ".".repeat(24 - done)
+                );
+            }
+            Progress::Step { .. } => {}
+            Progress::Pretrain(e) => {
+                if self.tty {
+                    eprint!("\r");
+                }
+                eprintln!(
+                    "{}frame pre-training epoch {}  loss {:.4} acc {:.2}%  {:.0} s",
+                    self.prefix,
+                    e.epoch,
+                    e.loss,
+                    e.acc * 100.0,
+                    e.seconds
+                );
+            }
+            Progress::Epoch { record: r, best } => {
+                if self.tty {
+                    eprint!("\r");
+                }
+                eprintln!(
+                    "{}epoch {:>3}  train loss {:.4} acc {:.2}%  val loss {:.4} acc {:.2}%  lr {:.1e}  {:.0} s{}",
+                    self.prefix,
+                    r.epoch,
+                    r.train_loss,
+                    r.train_acc * 100.0,
+                    r.val_loss,
+                    r.val_acc * 100.0,
+                    r.lr,
+                    r.seconds,
+                    if best { "  *best" } else { "" }
+                );
+            }
+        }
+    }
+}
+
+fn load(path: &Path, classes: Option<&[String]>, size: usize, span: usize, quiet: bool) -> Result<ClipSet> {
+    let t0 = Instant::now();
+    let set = ClipSet::load(path, classes, size, span, &|done, total| {
+        if !quiet && (done % 100 == 0 || done == total) {
+            eprint!("\rloading {}: {done}/{total} clips", path.display());
+        }
+    })
+    .with_context(|| format!("loading {}", path.display()))?;
+    if !quiet {
+        eprintln!(" ({:.1} s)", t0.elapsed().as_secs_f64());
+        if !set.skipped.is_empty() {
+            eprintln!("skipped {} clip folders:", set.skipped.len());
+            for (p, why) in set.skipped.iter().take(10) {
+                eprintln!("  {p}: {why}");
+            }
+        }
+    }
+    Ok(set)
+}
+
+/// Runs `facepilot train`.
+pub fn run(a: TrainArgs) -> Result<()> {
+    a.common.apply();
+    let quiet = a.common.quiet;
+    if a.frames == 0 || a.stride == 0 {
+        bail!("--frames and --stride must be at least 1");
+    }
+    let sampling = Sampling { frames: a.frames, stride: a.stride };
+    let set = load(&a.data, a.classes.as_deref(), a.size, sampling.span(), quiet)?;
+    let val_set = match &a.val_data {
+        Some(p) => {
+            let v = load(p, Some(&set.classes), a.size, sampling.span(), quiet)?;
+            Some(v)
+        }
+        None => None,
+    };
+    let config = GbaConfig::new()
+        .with_width(a.width)
+        .with_num_classes(set.classes.len())
+        .with_image_size(a.size)
+        .with_frames(a.frames)
+        .with_frame_stride(a.stride)
+        .with_class_names(set.classes.clone());
+    config.validate().map_err(|e| anyhow::anyhow!("invalid model settings: {e}"))?;
+    let opts = TrainOptions {
+        epochs: a.epochs,
+        patience: a.patience,
+        batch: a.batch,
+        lr: a.lr,
+        seed: a.seed,
+        augment: !a.no_augment,
+        steps_per_epoch: a.steps_per_epoch,
+        pretrain_epochs: if a.resume { 0 } else { a.pretrain_epochs },
+    };
+    let kind = match a.split {
+        Split::Subject => SplitKind::Subject,
+        Split::Stratified => SplitKind::Stratified,
+    };
+    let init = || match (&a.init_backbone, a.resume) {
+        (_, true) => Init::Resume,
+        (Some(p), false) => Init::Backbone(p.clone()),
+        (None, false) => Init::Fresh,
+    };
+    let all: Vec<usize> = (0..set.clips.len()).collect();
+    let tty = std::io::stderr().is_terminal();
+    if !quiet {
+        eprintln!(
+            "{} clips, {} classes; model width {} at {}², T={} stride {}; {} threads",
+            set.clips.len(),
+            set.classes.len(),
+            a.width,
+            a.size,
+            a.frames,
+            a.stride,
+            a.common.threads
+        );
+    }
+
+    if a.folds <= 1 {
+        let (train, val, vset) = match &val_set {
+            Some(v) => (all.clone(), (0..v.clips.len()).collect(), v),
+            None => {
+                let (t, v) = cv::holdout(&set, &all, kind, 5, a.seed)?;
+                (t, v, &set)
+            }
+        };
+        let rep = Reporter { tty, quiet, prefix: String::new() };
+        let out = train_run(&set, vset, &train, &val, &config, &opts, &a.out, init(), &mut |p| rep.report(p))?;
+        let st = &out.state;
+        let best = st.history.iter().find(|r| r.epoch == st.best_epoch);
+        let summary = json!({
+            "run": a.out,
+            "train_clips": train.len(),
+            "val_clips": val.len(),
+            "epochs": st.epochs_done,
+            "best_epoch": st.best_epoch,
+            "best_val_loss": st.best_val_loss,
+            "best_val_acc": best.map(|r| r.val_acc),
+            "stopped_early": st.stopped_early,
+            "seconds": out.seconds,
+            "train_clips_per_s": out.clips_per_s,
+        });
+        write_json(&a.out.join("summary.json"), &summary)?;
+        if a.common.json {
+            println!("{summary}");
+        } else {
+            println!(
+                "best epoch {} of {}: val loss {:.4}, val acc {:.2}%; {:.0} s, {:.1} clips/s; weights {}",
+                st.best_epoch,
+                st.epochs_done,
+                st.best_val_loss,
+                best.map(|r| r.val_acc * 100.0).unwrap_or(f64::NAN),
+                out.seconds,
+                out.clips_per_s,
+                a.out.join("best.safetensors").display()
+            );
+        }
+        return Ok(());
+    }
+
+    let folds = cv::folds(&set, &all, kind, a.folds, a.seed)?;
+    let mut rows = Vec::new();
+    let (mut accs, mut f1s) = (Vec::new(), Vec::new());
+    for (f, fold) in folds.iter().enumerate() {
+        let dir = a.out.join(format!("fold_{}", f + 1));
+        let (train, val) = cv::holdout(&set, &fold.train, kind, 5, a.seed + f as u64)?;
+        let rep = Reporter { tty, quiet, prefix: format!("fold {}/{} ", f + 1, a.folds) };
+        let out = train_run(&set, &set, &train, &val, &config, &opts, &dir, init(), &mut |p| rep.report(p))?;
+        let fast = facepilot_model::engine::FastGba::new(&out.best);
+        let logits = predict_windows(&fast, &set, sampling, &fold.test, 16);
+        let e = Evaluation::compute(&set, &fold.test, &logits);
+        std::fs::write(dir.join("report.md"), e.markdown()).with_context(|| format!("writing {}", dir.display()))?;
+        if !quiet {
+            eprintln!(
+                "fold {}/{}: test accuracy {:.2}% on {} clips (best epoch {}, {:.0} s)",
+                f + 1,
+                a.folds,
+                e.accuracy * 100.0,
+                e.clips,
+                out.state.best_epoch,
+                out.seconds
+            );
+        }
+        accs.push(e.accuracy);
+        f1s.push(e.macro_f1);
+        rows.push(json!({
+            "fold": f + 1, "train_clips": train.len(), "val_clips": val.len(), "test_clips": fold.test.len(),
+            "accuracy": e.accuracy, "macro_f1": e.macro_f1, "min_recall": e.min_recall,
+            "best_epoch": out.state.best_epoch, "seconds": out.seconds, "train_clips_per_s": out.clips_per_s,
+        }));
+    }
+    let (am, asd) = cv::mean_std(&accs);
+    let (fm, fsd) = cv::mean_std(&f1s);
+    let summary = json!({
+        "split": kind, "folds": rows, "accuracy_mean": am, "accuracy_std": asd, "macro_f1_mean": fm, "macro_f1_std": fsd,
+    });
+    write_json(&a.out.join("cv.json"), &summary)?;
+    if a.common.json {
+        println!("{summary}");
+    } else {
+        println!(
+            "{}-fold {:?} cross-validation: accuracy {:.2}% ± {:.2}, macro F1 {:.4} ± {:.4} ({})",
+            a.folds,
+            kind,
+            am * 100.0,
+            asd * 100.0,
+            fm,
+            fsd,
+            a.out.join("cv.json").display()
+        );
+    }
+    Ok(())
+}
+
+fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    std::fs::write(path, serde_json::to_string_pretty(v)?).with_context(|| format!("writing {}", path.display()))
+}

@@ -159,7 +159,15 @@ impl Actor {
             talk.push((f, len, r.range(0.1, 0.28)));
             f += len + r.range(90.0, 240.0);
         }
-        let drift = [r.range(-1.0, 1.0), r.range(-1.0, 1.0), r.range(0.0, 6.28), r.range(0.0, 6.28), r.range(0.5, 1.0), r.range(0.5, 1.0)];
+        let tau = std::f32::consts::TAU;
+        let drift = [
+            r.range(-1.0, 1.0),
+            r.range(-1.0, 1.0),
+            r.range(0.0, tau),
+            r.range(0.0, tau),
+            r.range(0.5, 1.0),
+            r.range(0.5, 1.0),
+        ];
         Self { scene, subject, seed, performances, blinks, talk, drift, rng: r }
     }
 

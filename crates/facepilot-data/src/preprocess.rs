@@ -100,7 +100,7 @@ mod tests {
     #[test]
     fn normalisation_is_channel_planar() {
         let rgb = [255u8, 0, 0, 255, 0, 0];
-        let mut out = vec![0f32; 3 * 2];
+        let mut out = [0f32; 3 * 2];
         // A 1×1 image per call: the first pixel only.
         normalise_into(&rgb[..3], 1, &mut out[..3]);
         assert!((out[0] - (1.0 - MEAN[0]) / STD[0]).abs() < 1e-6);

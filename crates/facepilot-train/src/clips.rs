@@ -189,14 +189,7 @@ mod tests {
     use super::*;
 
     fn clip(len: usize, apex: Option<f32>) -> Clip {
-        Clip {
-            label: 0,
-            clip_id: "c".into(),
-            subject: None,
-            condition: None,
-            apex,
-            frames: vec![vec![0; 3]; len],
-        }
+        Clip { label: 0, clip_id: "c".into(), subject: None, condition: None, apex, frames: vec![vec![0; 3]; len] }
     }
 
     #[test]

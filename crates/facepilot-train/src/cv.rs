@@ -33,7 +33,13 @@ pub fn folds(set: &ClipSet, idx: &[usize], kind: SplitKind, k: usize, seed: u64)
 }
 
 /// Splits `idx` into (train, validation) with about one part in `parts` held out.
-pub fn holdout(set: &ClipSet, idx: &[usize], kind: SplitKind, parts: usize, seed: u64) -> Result<(Vec<usize>, Vec<usize>)> {
+pub fn holdout(
+    set: &ClipSet,
+    idx: &[usize],
+    kind: SplitKind,
+    parts: usize,
+    seed: u64,
+) -> Result<(Vec<usize>, Vec<usize>)> {
     let f = folds(set, idx, kind, parts, seed ^ 0x5eed)?;
     let first = f.into_iter().next().ok_or_else(|| TrainError::Data("no clips to split".into()))?;
     Ok((first.train, first.test))
@@ -68,7 +74,9 @@ mod tests {
             .collect();
         let set = ClipSet { classes: vec!["a".into(), "b".into(), "c".into()], size: 8, clips, skipped: vec![] };
         let all: Vec<usize> = (0..60).collect();
-        let subj = |v: &[usize]| v.iter().map(|&i| set.clips[i].subject.clone().unwrap()).collect::<std::collections::BTreeSet<_>>();
+        let subj = |v: &[usize]| {
+            v.iter().map(|&i| set.clips[i].subject.clone().unwrap()).collect::<std::collections::BTreeSet<_>>()
+        };
         for f in folds(&set, &all, SplitKind::Subject, 5, 3).unwrap() {
             assert!(subj(&f.train).is_disjoint(&subj(&f.test)));
             assert_eq!(f.train.len() + f.test.len(), 60);

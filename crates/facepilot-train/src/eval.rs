@@ -141,10 +141,7 @@ impl Evaluation {
         s.push_str("\n\n| Class | Precision | Recall | F1-score | Support |\n|---|---:|---:|---:|---:|\n");
         for name in &self.classes {
             let c = &self.per_class[name];
-            s.push_str(&format!(
-                "| {name} | {:.4} | {:.4} | {:.4} | {} |\n",
-                c.precision, c.recall, c.f1, c.support
-            ));
+            s.push_str(&format!("| {name} | {:.4} | {:.4} | {:.4} | {} |\n", c.precision, c.recall, c.f1, c.support));
         }
         if !self.per_condition.is_empty() {
             s.push_str("\n| Lighting | Accuracy | Clips |\n|---|---:|---:|\n");

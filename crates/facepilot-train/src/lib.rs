@@ -15,5 +15,5 @@ pub mod train;
 
 pub use clips::{Clip, ClipSet, Sampling};
 pub use error::{Result, TrainError};
-pub use train::{EpochRecord, Init, Progress, RunOutcome, RunState, TrainOptions, train_run};
 pub use eval::Evaluation;
+pub use train::{EpochRecord, Init, Progress, RunData, RunOutcome, RunState, TrainOptions, train_run};

@@ -121,7 +121,17 @@ pub fn curves_png(history: &[EpochRecord], path: &Path) -> Result<()> {
     let mut c = Canvas::new((pw * 2 + 40) as u32, (ph + 40) as u32);
     let epochs: Vec<f64> = history.iter().map(|r| r.epoch as f64).collect();
     let series = |f: fn(&EpochRecord) -> f64| history.iter().map(f).collect::<Vec<f64>>();
-    panel(&mut c, 10, 10, pw, ph, "LOSS", &epochs, &[(series(|r| r.train_loss), TRAIN), (series(|r| r.val_loss), VAL)], None);
+    panel(
+        &mut c,
+        10,
+        10,
+        pw,
+        ph,
+        "LOSS",
+        &epochs,
+        &[(series(|r| r.train_loss), TRAIN), (series(|r| r.val_loss), VAL)],
+        None,
+    );
     panel(
         &mut c,
         pw + 30,
@@ -155,7 +165,10 @@ fn panel(
         let hi = finite().fold(f64::NEG_INFINITY, f64::max);
         (0.0, if hi.is_finite() && hi > 0.0 { hi * 1.05 } else { 1.0 })
     });
-    let (xmin, xmax) = (xs.first().copied().unwrap_or(1.0), xs.last().copied().unwrap_or(1.0).max(xs.first().copied().unwrap_or(1.0) + 1.0));
+    let (xmin, xmax) = (
+        xs.first().copied().unwrap_or(1.0),
+        xs.last().copied().unwrap_or(1.0).max(xs.first().copied().unwrap_or(1.0) + 1.0),
+    );
     let px = |x: f64| pl as f64 + (x - xmin) / (xmax - xmin) * pwid as f64;
     let py = |y: f64| pt as f64 + (1.0 - (y - lo) / (hi - lo)) * phgt as f64;
     c.text(pl, y0 + 8, title, 2, INK, false);

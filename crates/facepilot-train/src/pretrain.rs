@@ -15,8 +15,8 @@ use facepilot_data::augment::Augment;
 use facepilot_data::preprocess::normalise_into;
 use facepilot_data::rng::Rng;
 use facepilot_model::Gba;
-use facepilot_model::linear::Linear;
 use facepilot_model::infer::values;
+use facepilot_model::linear::Linear;
 use rayon::prelude::*;
 
 use crate::clips::ClipSet;
@@ -50,7 +50,9 @@ fn pick_frame(set: &ClipSet, i: usize, neutral: Option<usize>, rng: &mut Rng) ->
     let c = &set.clips[i];
     let n = c.frames.len();
     match c.apex {
-        Some(a) if Some(c.label) != neutral => ((a.round() as isize - 1 + rng.below(3) as isize).max(0) as usize).min(n - 1),
+        Some(a) if Some(c.label) != neutral => {
+            ((a.round() as isize - 1 + rng.below(3) as isize).max(0) as usize).min(n - 1)
+        }
         Some(_) => rng.below(n),
         None => n / 2,
     }

@@ -48,7 +48,16 @@ pub struct TrainOptions {
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        Self { epochs: 60, patience: 8, batch: 8, lr: 2e-3, seed: 0, augment: true, steps_per_epoch: 0, pretrain_epochs: 0 }
+        Self {
+            epochs: 60,
+            patience: 8,
+            batch: 8,
+            lr: 2e-3,
+            seed: 0,
+            augment: true,
+            steps_per_epoch: 0,
+            pretrain_epochs: 0,
+        }
     }
 }
 
@@ -240,9 +249,11 @@ pub fn read_metrics(path: &Path) -> Result<Vec<EpochRecord>> {
     let text = std::fs::read_to_string(path).map_err(file_err(path))?;
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
-        let v: Vec<f64> = line.split(',').map(|x| x.trim().parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(
-            |e| TrainError::File { path: path.to_path_buf(), message: format!("line {}: {e}", i + 1) },
-        )?;
+        let v: Vec<f64> = line
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|e| TrainError::File { path: path.to_path_buf(), message: format!("line {}: {e}", i + 1) })?;
         if v.len() != 7 {
             return Err(TrainError::File {
                 path: path.to_path_buf(),
@@ -278,26 +289,34 @@ pub enum Init {
     Resume,
 }
 
-/// Trains `config` on the clips `train` of `set`, validating on `val` after every epoch.
+/// The clips of a run: training clips of one set, validation clips of another (or the same).
+#[derive(Clone, Copy)]
+pub struct RunData<'a> {
+    /// Where the training clips are.
+    pub set: &'a ClipSet,
+    /// Indices of the training clips in `set`.
+    pub train: &'a [usize],
+    /// Where the validation clips are.
+    pub val_set: &'a ClipSet,
+    /// Indices of the validation clips in `val_set`.
+    pub val: &'a [usize],
+}
+
+/// Trains `config` on `data.train`, validating on `data.val` after every epoch.
 pub fn train_run(
-    set: &ClipSet,
-    val_set: &ClipSet,
-    train: &[usize],
-    val: &[usize],
+    data: RunData,
     config: &GbaConfig,
     opts: &TrainOptions,
     dir: &Path,
     init: Init,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<RunOutcome> {
+    let RunData { set, train, val_set, val } = data;
     if train.is_empty() {
         return Err(TrainError::Data("no training clips".into()));
     }
     if set.size != config.image_size || val_set.size != config.image_size {
-        return Err(TrainError::Options(format!(
-            "clips are {}² but the model takes {}²",
-            set.size, config.image_size
-        )));
+        return Err(TrainError::Options(format!("clips are {}² but the model takes {}²", set.size, config.image_size)));
     }
     if opts.batch == 0 || opts.epochs == 0 {
         return Err(TrainError::Options("--batch and --epochs must be at least 1".into()));
@@ -377,8 +396,7 @@ pub fn train_run(
         }
         let (mut loss_sum, mut correct, mut seen) = (0.0, 0usize, 0usize);
         for step in 0..steps {
-            let idx: Vec<usize> =
-                (0..opts.batch).map(|j| order[(step * opts.batch + j) % order.len()]).collect();
+            let idx: Vec<usize> = (0..opts.batch).map(|j| order[(step * opts.batch + j) % order.len()]).collect();
             let (x, y) =
                 fill_batch(set, sampling, &idx, opts.augment, opts.seed ^ ((epoch as u64) << 32 | step as u64), true);
             let b = idx.len();
@@ -402,8 +420,11 @@ pub fn train_run(
             });
         }
         let snapshot = model.valid();
-        let (val_loss, val_acc) =
-            if val.is_empty() { (loss_sum / seen as f64, f64::NAN) } else { validate(&snapshot, val_set, sampling, val, k) };
+        let (val_loss, val_acc) = if val.is_empty() {
+            (loss_sum / seen as f64, f64::NAN)
+        } else {
+            validate(&snapshot, val_set, sampling, val, k)
+        };
         let record = EpochRecord {
             epoch,
             train_loss: loss_sum / seen as f64,

@@ -3,12 +3,12 @@
 
 use facepilot_data::generate::{GenConfig, generate};
 use facepilot_model::GbaConfig;
-use facepilot_train::{ClipSet, Init, TrainOptions, train_run};
+use facepilot_train::{ClipSet, Init, RunData, TrainOptions, train_run};
 
 #[test]
 fn a_short_training_run_rises_well_above_chance() {
     let dir = tempfile::tempdir().unwrap();
-    let gen = |out: &str, subjects, first, seed| {
+    let make = |out: &str, subjects, first, seed| {
         let c = GenConfig {
             out: dir.path().join(out),
             subjects,
@@ -21,8 +21,8 @@ fn a_short_training_run_rises_well_above_chance() {
         generate(&c, |_, _| {}).unwrap();
         c.out
     };
-    let train_dir = gen("train", 6, 0, 1);
-    let val_dir = gen("val", 3, 500, 2);
+    let train_dir = make("train", 6, 0, 1);
+    let val_dir = make("val", 3, 500, 2);
     // Four classes that differ in the large (mouth, whole head) keep this quick.
     let classes: Vec<String> = ["neutral", "smile", "mouth_open", "head_tilt"].iter().map(|s| s.to_string()).collect();
     let set = ClipSet::load(&train_dir, Some(&classes), 48, 7, &|_, _| {}).unwrap();
@@ -42,16 +42,17 @@ fn a_short_training_run_rises_well_above_chance() {
         epochs: 8,
         patience: 8,
         batch: 8,
-        lr: 1e-3,
+        lr: 1.5e-3,
         seed: 3,
         augment: true,
         steps_per_epoch: 0,
-        pretrain_epochs: 40,
+        pretrain_epochs: 90,
     };
     let train: Vec<usize> = (0..set.clips.len()).collect();
     let val_idx: Vec<usize> = (0..val.clips.len()).collect();
     let run = dir.path().join("run");
-    let out = train_run(&set, &val, &train, &val_idx, &config, &opts, &run, Init::Fresh, &mut |_| {}).unwrap();
+    let data = RunData { set: &set, train: &train, val_set: &val, val: &val_idx };
+    let out = train_run(data, &config, &opts, &run, Init::Fresh, &mut |_| {}).unwrap();
     let best = out.state.history.iter().map(|r| r.val_acc).fold(0.0, f64::max);
     assert!(best >= 0.6, "validation accuracy {best:.3} (chance 0.25): {:?}", out.state.history);
     // The run folder reloads as a model, with its frame sampling.

@@ -23,7 +23,8 @@ mod real {
 
     fn capture(index: u32, tx: SyncSender<Result<Frame, String>>, ready: SyncSender<Result<f32, String>>) {
         let format = RequestedFormat::new::<RgbFormat>(RequestedFormatType::AbsoluteHighestFrameRate);
-        let mut cam = match Camera::new(CameraIndex::Index(index), format).and_then(|mut c| c.open_stream().map(|_| c)) {
+        let mut cam = match Camera::new(CameraIndex::Index(index), format).and_then(|mut c| c.open_stream().map(|_| c))
+        {
             Ok(c) => c,
             Err(e) => {
                 let _ = ready.send(Err(e.to_string()));

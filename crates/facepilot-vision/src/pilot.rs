@@ -58,7 +58,13 @@ fn dist(s: &RobotState, p: (f32, f32)) -> f32 {
 }
 
 fn moving(s: &RobotState) -> bool {
-    s.armed && matches!(s.last_command, Some(Command::Forward | Command::Backward | Command::TurnLeft | Command::TurnRight | Command::IncreaseSpeed))
+    s.armed
+        && matches!(
+            s.last_command,
+            Some(
+                Command::Forward | Command::Backward | Command::TurnLeft | Command::TurnRight | Command::IncreaseSpeed
+            )
+        )
         && s.last_command != Some(Command::Stop)
 }
 

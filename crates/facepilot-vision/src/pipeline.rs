@@ -7,8 +7,8 @@ use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
 
 use crate::events::{Event, EventEngine};
-use crate::face::{FaceBox, FaceDetector, Tracker, face_crop};
 use crate::face::CROP_PER_BOX;
+use crate::face::{FaceBox, FaceDetector, Tracker, face_crop};
 use crate::source::Frame;
 use crate::stream::StreamingRecognizer;
 

@@ -131,7 +131,10 @@ pub fn summarise(log: &SessionLog, performances: Option<&[Performance]>) -> Summ
         let name = CLASSES[p.class].to_string();
         // The first command fired from the gesture's onset to 400 ms after its end.
         let (lo, hi) = (p.timing.onset - 2.0, p.end() + 12.0);
-        let hit = gesture_sent.iter().enumerate().find(|(i, s)| !used[*i] && (s.frame as f32) >= lo && (s.frame as f32) <= hi);
+        let hit = gesture_sent
+            .iter()
+            .enumerate()
+            .find(|(i, s)| !used[*i] && (s.frame as f32) >= lo && (s.frame as f32) <= hi);
         let gave = match hit {
             Some((i, s)) => {
                 used[i] = true;
@@ -158,7 +161,8 @@ pub fn summarise(log: &SessionLog, performances: Option<&[Performance]>) -> Summ
         timeline.push((name, gave));
     }
     let false_commands = if performances.is_some() { used.iter().filter(|u| !**u).count() } else { 0 };
-    let delays: Vec<f64> = log.sent.iter().map(|s| s.sent_at_us.saturating_sub(s.captured_at_us) as f64 / 1e3).collect();
+    let delays: Vec<f64> =
+        log.sent.iter().map(|s| s.sent_at_us.saturating_sub(s.captured_at_us) as f64 / 1e3).collect();
     let rtts: Vec<f64> = log.acks.values().map(|a| a.round_trip_us as f64 / 1e3).collect();
     let proc_ms: Vec<f64> = log.processing_us.iter().map(|&u| u as f64 / 1e3).collect();
     let busy_s = log.processing_us.iter().sum::<u64>() as f64 / 1e6;
@@ -213,7 +217,9 @@ impl Summary {
         s.push_str(&format!("apex → executed: {}\n", p(&self.apex_to_executed_ms)));
         match (self.course_time_s, self.course) {
             (Some(t), _) => s.push_str(&format!("course finished in {t:.1} s\n")),
-            (None, Some((g, n, d))) => s.push_str(&format!("course not finished: {g}/{n} gates, parcel delivered: {d}\n")),
+            (None, Some((g, n, d))) => {
+                s.push_str(&format!("course not finished: {g}/{n} gates, parcel delivered: {d}\n"))
+            }
             _ => {}
         }
         if !self.confusion.is_empty() {

@@ -58,7 +58,9 @@ pub enum SourceError {
         message: String,
     },
     /// Video files need a decoder this build does not have.
-    #[error("{0}: video decoding is not built into this facepilot; extract frames (e.g. `ffmpeg -i {0} DIR/%05d.png`) and use frames:DIR")]
+    #[error(
+        "{0}: video decoding is not built into this facepilot; extract frames (e.g. `ffmpeg -i {0} DIR/%05d.png`) and use frames:DIR"
+    )]
     NoVideo(PathBuf),
     /// No camera (or the camera feature is off).
     #[error("camera {index}: {message}")]
@@ -120,6 +122,7 @@ pub struct SyntheticSource {
     index: u64,
     pacer: Pacer,
     subject: u64,
+    clock0: Option<u64>,
 }
 
 impl SyntheticSource {
@@ -132,6 +135,7 @@ impl SyntheticSource {
             index: 0,
             pacer: Pacer { pace, start: None, fps: facepilot_data::clip::FPS },
             subject,
+            clock0: None,
         }
     }
 
@@ -148,14 +152,14 @@ impl FrameSource for SyntheticSource {
         }
         self.pacer.wait(self.index);
         let (rgb, truth) = self.actor.frame(self.index, self.size);
-        let f = Frame {
-            rgb,
-            width: self.size,
-            height: self.size,
-            index: self.index,
-            captured_at_us: now_us(),
-            truth: Some(truth),
+        // Unpaced, frames carry the actor's own clock (30 FPS from the first frame), so the
+        // event stage's cool-downs and face-lost rule see the performance's real timing.
+        let captured_at_us = match self.pacer.pace {
+            Pace::RealTime => now_us(),
+            Pace::Fast => *self.clock0.get_or_insert_with(now_us) + self.index * 1_000_000 / 30,
         };
+        let f =
+            Frame { rgb, width: self.size, height: self.size, index: self.index, captured_at_us, truth: Some(truth) };
         self.index += 1;
         Ok(Some(f))
     }
@@ -181,11 +185,15 @@ pub struct FolderSource {
 impl FolderSource {
     /// Lists `dir`; paced at `fps` when `pace` is real time.
     pub fn open(dir: &Path, fps: f32, pace: Pace) -> Result<Self, SourceError> {
-        let rd = std::fs::read_dir(dir).map_err(|e| SourceError::Io { path: dir.to_path_buf(), message: e.to_string() })?;
+        let rd =
+            std::fs::read_dir(dir).map_err(|e| SourceError::Io { path: dir.to_path_buf(), message: e.to_string() })?;
         let mut files: Vec<PathBuf> = rd
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| {
-                matches!(p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(), Some("png" | "jpg" | "jpeg"))
+                matches!(
+                    p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(),
+                    Some("png" | "jpg" | "jpeg")
+                )
             })
             .collect();
         files.sort();
@@ -288,10 +296,13 @@ pub struct ReplaySource {
 impl ReplaySource {
     /// Opens `path`, checking it is a recording.
     pub fn open(path: &Path, pace: Pace) -> Result<Self, SourceError> {
-        let f = std::fs::File::open(path).map_err(|e| SourceError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        let f = std::fs::File::open(path)
+            .map_err(|e| SourceError::Io { path: path.to_path_buf(), message: e.to_string() })?;
         let mut input = BufReader::new(f);
         let mut first = String::new();
-        input.read_line(&mut first).map_err(|e| SourceError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        input
+            .read_line(&mut first)
+            .map_err(|e| SourceError::Io { path: path.to_path_buf(), message: e.to_string() })?;
         if first.trim_end() != MAGIC {
             return Err(SourceError::Replay { path: path.to_path_buf(), message: "not a facepilot recording".into() });
         }
@@ -307,8 +318,8 @@ impl FrameSource for ReplaySource {
         if n == 0 {
             return Ok(None);
         }
-        let h: RecordedFrame =
-            serde_json::from_str(line.trim_end()).map_err(|e| bad(format!("frame {}: bad header: {e}", self.frames)))?;
+        let h: RecordedFrame = serde_json::from_str(line.trim_end())
+            .map_err(|e| bad(format!("frame {}: bad header: {e}", self.frames)))?;
         if h.width == 0 || h.height == 0 || h.width * h.height > 16 << 20 {
             return Err(bad(format!("frame {}: impossible size {}×{}", self.frames, h.width, h.height)));
         }
@@ -371,7 +382,8 @@ pub fn open(spec: &str, o: &SourceOptions) -> Result<Box<dyn FrameSource>, Sourc
     let (kind, arg) = spec.split_once(':').unwrap_or((spec, ""));
     match kind {
         "synthetic" => {
-            let subject = if arg.is_empty() { 90_000 } else { arg.parse().map_err(|_| SourceError::Unknown(spec.into()))? };
+            let subject =
+                if arg.is_empty() { 90_000 } else { arg.parse().map_err(|_| SourceError::Unknown(spec.into()))? };
             let script = o.script.clone().unwrap_or_else(|| Script::random(o.seconds, o.seed));
             Ok(Box::new(SyntheticSource::new(subject, o.seed, &script, o.seconds, o.size, o.pace)))
         }

@@ -14,7 +14,8 @@ use facepilot_vision::{Pace, SourceError, SourceOptions};
 #[test]
 fn the_detector_finds_the_faces_in_a_real_photograph() {
     // rustface's own test photo (a group of people), shipped with the crate.
-    let img = image::open(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/seetaface_test.png")).unwrap().to_rgb8();
+    let img =
+        image::open(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/seetaface_test.png")).unwrap().to_rgb8();
     let mut d = facepilot_vision::face::FaceDetector::new().unwrap();
     d.max_side = 4000; // the faces are small: detect at full resolution
     let faces = d.detect(img.as_raw(), img.width() as usize, img.height() as usize);
@@ -46,7 +47,8 @@ fn sources_name_what_is_wrong() {
     std::fs::create_dir(&frames).unwrap();
     image::RgbImage::from_pixel(32, 24, image::Rgb([10, 20, 30])).save(frames.join("000.png")).unwrap();
     std::fs::write(frames.join("001.png"), b"\x89PNG garbage").unwrap();
-    let mut s = source::open(&format!("frames:{}", frames.display()), &SourceOptions { pace: Pace::Fast, ..o.clone() }).unwrap();
+    let mut s = source::open(&format!("frames:{}", frames.display()), &SourceOptions { pace: Pace::Fast, ..o.clone() })
+        .unwrap();
     let f = s.next_frame().unwrap().unwrap();
     assert_eq!((f.width, f.height, f.rgb[..3].to_vec()), (32, 24, vec![10, 20, 30]));
     match s.next_frame() {
@@ -72,7 +74,10 @@ fn a_recording_replays_the_same_frames_and_a_cut_one_is_an_error() {
     let mut rep = ReplaySource::open(&path, Pace::Fast).unwrap();
     for f in &frames {
         let g = rep.next_frame().unwrap().unwrap();
-        assert_eq!((g.index, &g.rgb, g.truth.as_ref().map(|t| t.face)), (f.index, &f.rgb, f.truth.as_ref().map(|t| t.face)));
+        assert_eq!(
+            (g.index, &g.rgb, g.truth.as_ref().map(|t| t.face)),
+            (f.index, &f.rgb, f.truth.as_ref().map(|t| t.face))
+        );
     }
     assert!(rep.next_frame().unwrap().is_none());
     // Truncated in the middle of a frame.
@@ -110,7 +115,11 @@ fn the_streaming_recognizer_matches_the_network_on_each_window() {
             // The batch network on the same window: frames n-7, n-5, n-3, n-1.
             let mut x = vec![0f32; 4 * 3 * 48 * 48];
             for (k, i) in (n - 7..n).step_by(2).enumerate() {
-                facepilot_data::preprocess::normalise_into(&crops[i], 48, &mut x[k * 3 * 48 * 48..(k + 1) * 3 * 48 * 48]);
+                facepilot_data::preprocess::normalise_into(
+                    &crops[i],
+                    48,
+                    &mut x[k * 3 * 48 * 48..(k + 1) * 3 * 48 * 48],
+                );
             }
             let t = facepilot_model::infer::clip_tensor(x, &[1, 4, 3, 48, 48], &cpu()).unwrap();
             let want = softmax_row(&values(fast.forward(t)));

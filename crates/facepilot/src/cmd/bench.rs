@@ -30,6 +30,12 @@ enum BenchWhat {
     Link(LinkBench),
     /// The simulator headless with N robots driving: speed as a multiple of real time.
     Sim(SimBench),
+    /// The real-time recognizer per frame (face, crop, features, classify, events).
+    Pipeline(super::bench_live::PipelineBench),
+    /// The face detector on synthetic frames: found rate, IoU with the true crop, time.
+    Detector(super::bench_live::DetectorBench),
+    /// Training throughput (clips/s) beside the PyTorch reference's.
+    Train(super::bench_live::TrainBench),
 }
 
 #[derive(Args, Debug)]
@@ -103,6 +109,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
         BenchWhat::Model(m) => bench_model(m, &a.common),
         BenchWhat::Link(l) => bench_link(l, &a.common),
         BenchWhat::Sim(b) => bench_sim(b, &a.common),
+        BenchWhat::Pipeline(b) => super::bench_live::pipeline(b, &a.common),
+        BenchWhat::Detector(b) => super::bench_live::detector(b, &a.common),
+        BenchWhat::Train(b) => super::bench_live::train(b, &a.common),
     }
 }
 

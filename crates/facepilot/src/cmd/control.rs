@@ -199,7 +199,8 @@ fn run_source(a: &ControlArgs, spec: &str) -> Result<()> {
     let truth = source.actor_mut().map(|actor| actor.performances.clone());
     let summary = facepilot_vision::score::summarise(&log, truth.as_deref());
     if let Some(p) = &a.summary {
-        std::fs::write(p, serde_json::to_string_pretty(&summary)?).with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(p, serde_json::to_string_pretty(&summary)?)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     println!("{}", summary.text());
     Ok(())

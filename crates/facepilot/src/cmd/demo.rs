@@ -123,13 +123,15 @@ pub fn run(a: DemoArgs) -> Result<()> {
     cc.subscribe = true; // the pilot watches the robot's state
     let mut client = Client::start(cc);
     wait_connected(&mut client, Duration::from_secs(5))?;
-    let opts = LoopOptions { duration_s: Some(seconds), print: !quiet && !a.no_log, record: a.record.as_deref(), pilot };
+    let opts =
+        LoopOptions { duration_s: Some(seconds), print: !quiet && !a.no_log, record: a.record.as_deref(), pilot };
     let (log, _) = run_loop(&mut source, &mut pipeline, &mut client, opts)?;
     client.shutdown();
     let _ = rt.block_on(sim.shutdown());
     let summary = summarise(&log, Some(&source.actor().performances));
     if let Some(p) = &a.json {
-        std::fs::write(p, serde_json::to_string_pretty(&summary)?).with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(p, serde_json::to_string_pretty(&summary)?)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     println!("{}", summary.text());
     Ok(())

@@ -91,7 +91,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
         w("report.json", serde_json::to_string_pretty(&e)?)?;
         w("confusion.csv", e.confusion_csv())?;
         plot::confusion_png(&e, &out.join("confusion.png"))?;
-        let metrics = if a.model.is_dir() { a.model.join("metrics.csv") } else { a.model.with_file_name("metrics.csv") };
+        let metrics =
+            if a.model.is_dir() { a.model.join("metrics.csv") } else { a.model.with_file_name("metrics.csv") };
         if metrics.is_file() {
             let history = read_metrics(&metrics)?;
             plot::curves_png(&history, &out.join("curves.png"))?;

@@ -78,7 +78,9 @@ pub fn run_loop(
         log.processing_us.push(out.processing_us);
         for ev in &out.events {
             let (gesture, command, prob) = match ev {
-                Event::Gesture { gesture, command: Some(c), probability, .. } => (Some(gesture.clone()), *c, *probability),
+                Event::Gesture { gesture, command: Some(c), probability, .. } => {
+                    (Some(gesture.clone()), *c, *probability)
+                }
                 Event::Gesture { gesture, command: None, probability, .. } => {
                     if opts.print {
                         line(t0, &format!("{gesture} (p {probability:.2}): no command bound"));
@@ -105,7 +107,14 @@ pub fn run_loop(
                 }
             }
             pending = Some(seq);
-            log.sent.push(Sent { seq, gesture, command, frame: frame.index, captured_at_us: frame.captured_at_us, sent_at_us });
+            log.sent.push(Sent {
+                seq,
+                gesture,
+                command,
+                frame: frame.index,
+                captured_at_us: frame.captured_at_us,
+                sent_at_us,
+            });
         }
         while let Some(ev) = client.try_event() {
             match ev {
@@ -117,7 +126,15 @@ pub fn run_loop(
                     log.acks.insert(ack.seq, Acked { executed_at_us: ack.executed_at_us, round_trip_us, refused });
                     if opts.print {
                         let why = ack.reason.as_deref().map(|r| format!(" ({r})")).unwrap_or_default();
-                        line(t0, &format!("  ack {command} seq {} {:?}{why} in {:.2} ms", ack.seq, ack.status, round_trip_us as f64 / 1e3));
+                        line(
+                            t0,
+                            &format!(
+                                "  ack {command} seq {} {:?}{why} in {:.2} ms",
+                                ack.seq,
+                                ack.status,
+                                round_trip_us as f64 / 1e3
+                            ),
+                        );
                     }
                     if pending == Some(ack.seq) {
                         pending = None;

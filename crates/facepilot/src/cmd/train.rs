@@ -9,7 +9,7 @@ use clap::{Args, ValueEnum};
 use facepilot_model::GbaConfig;
 use facepilot_train::cv::{self, SplitKind};
 use facepilot_train::train::predict_windows;
-use facepilot_train::{ClipSet, Evaluation, Init, Progress, Sampling, TrainOptions, train_run};
+use facepilot_train::{ClipSet, Evaluation, Init, Progress, RunData, Sampling, TrainOptions, train_run};
 use serde_json::json;
 
 use super::Common;
@@ -234,7 +234,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
             }
         };
         let rep = Reporter { tty, quiet, prefix: String::new() };
-        let out = train_run(&set, vset, &train, &val, &config, &opts, &a.out, init(), &mut |p| rep.report(p))?;
+        let data = RunData { set: &set, train: &train, val_set: vset, val: &val };
+        let out = train_run(data, &config, &opts, &a.out, init(), &mut |p| rep.report(p))?;
         let st = &out.state;
         let best = st.history.iter().find(|r| r.epoch == st.best_epoch);
         let summary = json!({
@@ -274,7 +275,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
         let dir = a.out.join(format!("fold_{}", f + 1));
         let (train, val) = cv::holdout(&set, &fold.train, kind, 5, a.seed + f as u64)?;
         let rep = Reporter { tty, quiet, prefix: format!("fold {}/{} ", f + 1, a.folds) };
-        let out = train_run(&set, &set, &train, &val, &config, &opts, &dir, init(), &mut |p| rep.report(p))?;
+        let data = RunData { set: &set, train: &train, val_set: &set, val: &val };
+        let out = train_run(data, &config, &opts, &dir, init(), &mut |p| rep.report(p))?;
         let fast = facepilot_model::engine::FastGba::new(&out.best);
         let logits = predict_windows(&fast, &set, sampling, &fold.test, 16);
         let e = Evaluation::compute(&set, &fold.test, &logits);

@@ -1,0 +1,226 @@
+//! `facepilot bench pipeline|detector|train`: the real-time path frame by frame, the face
+//! detector on synthetic frames (found rate, IoU), and training throughput.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use burn::module::Module;
+use burn::nn::loss::CrossEntropyLossConfig;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use clap::Args;
+use facepilot_data::actor::{Actor, Script};
+use facepilot_model::infer::cpu;
+use facepilot_model::{Gba, GbaConfig};
+use facepilot_protocol::bindings::Profile;
+use facepilot_vision::face::{CROP_PER_BOX, FaceBox, FaceDetector};
+use facepilot_vision::source::SyntheticSource;
+use facepilot_vision::{FaceMode, FrameSource, Pace, Pipeline};
+use serde_json::json;
+
+use super::Common;
+use super::eval::load_model;
+
+/// `bench pipeline`.
+#[derive(Args, Debug)]
+pub struct PipelineBench {
+    /// Frames per face mode.
+    #[arg(long, default_value_t = 600)]
+    frames: u64,
+    /// The model folder.
+    #[arg(long, default_value = "models/default")]
+    model: std::path::PathBuf,
+}
+
+/// `bench detector`.
+#[derive(Args, Debug)]
+pub struct DetectorBench {
+    /// Synthetic subjects.
+    #[arg(long, default_value_t = 20)]
+    subjects: u64,
+    /// Camera frame side.
+    #[arg(long, default_value_t = 160)]
+    size: usize,
+}
+
+/// `bench train`.
+#[derive(Args, Debug)]
+pub struct TrainBench {
+    /// Timed steps per setting (after one warm-up step).
+    #[arg(long, default_value_t = 4)]
+    steps: usize,
+}
+
+fn pct(mut v: Vec<f64>, q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Frames through the whole recognizer, as fast as they come.
+pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
+    facepilot_model::infer::set_threads(1);
+    let (config, net) = load_model(&b.model)?;
+    let profile = Profile::default();
+    let script = Script::random(b.frames as f32 / 30.0, 3);
+    let mut rows = Vec::new();
+    for (name, mode) in
+        [("true face box", FaceMode::Truth), ("detector every 3rd frame", FaceMode::Detector { every: 3 })]
+    {
+        let mut p = Pipeline::new(config.clone(), &net, &profile, mode).map_err(anyhow::Error::msg)?;
+        let mut src = SyntheticSource::new(90_010, 5, &script, b.frames as f32 / 30.0, 160, Pace::Fast);
+        let (mut render, mut proc) = (Vec::new(), Vec::new());
+        let t0 = Instant::now();
+        loop {
+            let r0 = Instant::now();
+            let Some(f) = src.next_frame()? else { break };
+            render.push(r0.elapsed().as_secs_f64() * 1e3);
+            let out = p.process(&f);
+            proc.push(out.processing_us as f64 / 1e3);
+        }
+        let wall = t0.elapsed().as_secs_f64();
+        let n = proc.len();
+        let sum: f64 = proc.iter().sum();
+        rows.push(json!({
+            "case": name, "frames": n,
+            "recognizer_ms": {"p50": pct(proc.clone(), 0.5), "p99": pct(proc.clone(), 0.99), "mean": sum / n as f64},
+            "render_ms": {"p50": pct(render.clone(), 0.5)},
+            "recognizer_max_fps": 1e3 * n as f64 / sum,
+            "end_to_end_fps": n as f64 / wall,
+            "core_share_at_30fps": sum / n as f64 * 30.0 / 1e3,
+        }));
+    }
+    // classify alone (the per-frame clip head), to weigh classifying every frame.
+    let feats = Tensor::<3>::zeros([1, config.frames, config.proj_dim], &cpu());
+    let folded = net.clone().fold();
+    let mut cl = Vec::new();
+    for _ in 0..200 {
+        let t = Instant::now();
+        let _ = facepilot_model::infer::values(folded.classify(feats.clone()));
+        cl.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let classify = json!({"p50": pct(cl.clone(), 0.5), "p99": pct(cl, 0.99)});
+    if common.json {
+        println!("{}", json!({"cases": rows, "classify_ms": classify}));
+        return Ok(());
+    }
+    println!("recognizer per frame (crop, features, classify, events), one thread, model {}:", b.model.display());
+    for r in &rows {
+        println!(
+            "  {:<26} p50 {:.2} ms  p99 {:.2} ms  → up to {:.0} FPS; {:.0}% of a core at 30 FPS (actor render p50 {:.2} ms)",
+            r["case"].as_str().unwrap_or(""),
+            r["recognizer_ms"]["p50"].as_f64().unwrap_or(0.0),
+            r["recognizer_ms"]["p99"].as_f64().unwrap_or(0.0),
+            r["recognizer_max_fps"].as_f64().unwrap_or(0.0),
+            100.0 * r["core_share_at_30fps"].as_f64().unwrap_or(0.0),
+            r["render_ms"]["p50"].as_f64().unwrap_or(0.0),
+        );
+    }
+    println!(
+        "  classify alone (BiLSTM + attention + head on T={}): p50 {:.3} ms, p99 {:.3} ms",
+        config.frames,
+        classify["p50"].as_f64().unwrap_or(0.0),
+        classify["p99"].as_f64().unwrap_or(0.0)
+    );
+    Ok(())
+}
+
+/// The detector on the synthetic actor: how often it finds the face, and the IoU of its box
+/// (as the crop the model takes) with the true crop.
+pub fn detector(b: DetectorBench, common: &Common) -> Result<()> {
+    let mut d = FaceDetector::new().map_err(anyhow::Error::msg)?;
+    let (mut found, mut n, mut ious, mut ms) = (0usize, 0usize, Vec::new(), Vec::new());
+    for s in 0..b.subjects {
+        let actor = Actor::new(90_100 + s, 1, &Script::random(20.0, s));
+        for t in (0..600).step_by(10) {
+            let (rgb, truth) = actor.frame(t, b.size);
+            let t0 = Instant::now();
+            let faces = d.detect(&rgb, b.size, b.size);
+            ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            n += 1;
+            if let Some(f) = faces.first() {
+                found += 1;
+                let c = f.crop();
+                let crop = FaceBox { x: c.x, y: c.y, w: c.side, h: c.side, score: 0.0 };
+                let (cx, cy, side) = truth.face;
+                ious.push(crop.iou(&FaceBox::square(cx, cy, side)) as f64);
+            }
+        }
+    }
+    let v = json!({
+        "frames": n, "found": found, "found_rate": found as f64 / n as f64,
+        "iou_mean": ious.iter().sum::<f64>() / ious.len().max(1) as f64, "iou_p10": pct(ious.clone(), 0.1),
+        "ms_p50": pct(ms.clone(), 0.5), "ms_p99": pct(ms, 0.99), "size": b.size, "crop_per_box": CROP_PER_BOX,
+    });
+    if common.json {
+        println!("{v}");
+    } else {
+        println!(
+            "SeetaFace on {n} synthetic {}² frames ({} subjects): found {:.1}%, crop IoU mean {:.3} (10th pct {:.3}); {:.2} ms p50, {:.2} ms p99 per detection",
+            b.size,
+            b.subjects,
+            100.0 * v["found_rate"].as_f64().unwrap_or(0.0),
+            v["iou_mean"].as_f64().unwrap_or(0.0),
+            v["iou_p10"].as_f64().unwrap_or(0.0),
+            v["ms_p50"].as_f64().unwrap_or(0.0),
+            v["ms_p99"].as_f64().unwrap_or(0.0)
+        );
+    }
+    Ok(())
+}
+
+/// Training steps (Adam, cross-entropy, BatchNorm in training mode) at the reference's setting
+/// and at the shipped model's.
+pub fn train(b: TrainBench, common: &Common) -> Result<()> {
+    // The reference: a batch of 8 clips × 8 frames × 112² on GhostNet 1.0 in ~706 ms (PyTorch,
+    // this machine, ../shared/reference/README.md).
+    const TORCH_MS: f64 = 706.0;
+    let device = cpu().autodiff();
+    let mut rows = Vec::new();
+    for (name, width, size, batch) in
+        [("reference (1.0, 112², 8 clips)", 1.0, 112, 8), ("shipped (0.5, 80², 16 clips)", 0.5, 80, 16)]
+    {
+        let config = GbaConfig::new().with_width(width).with_image_size(size);
+        let mut model = Gba::new(&config, &device)?.train();
+        let ce = CrossEntropyLossConfig::new().init(&device);
+        let mut optim = AdamConfig::new().init();
+        let n = batch * 8 * 3 * size * size;
+        let mut times = Vec::new();
+        for i in 0..=b.steps {
+            let t0 = Instant::now();
+            let x = Tensor::<5>::from_data(TensorData::new(vec![0.1f32; n], [batch, 8, 3, size, size]), &device);
+            let y = Tensor::<1, Int>::from_data(TensorData::new(vec![1i64; batch], [batch]), &device);
+            let loss = ce.forward(model.forward(x), y);
+            let g = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(1e-3, model, g);
+            if i > 0 {
+                times.push(t0.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        let ms = pct(times, 0.5);
+        rows.push(json!({"case": name, "step_ms": ms, "clips_per_s": batch as f64 * 1e3 / ms}));
+    }
+    let torch = json!({"step_ms": TORCH_MS, "clips_per_s": 8.0 * 1e3 / TORCH_MS});
+    if common.json {
+        println!("{}", json!({"cases": rows, "pytorch_reference": torch}));
+        return Ok(());
+    }
+    for r in &rows {
+        println!(
+            "{:<32} step {:>7.0} ms  {:>5.1} clips/s",
+            r["case"].as_str().unwrap_or(""),
+            r["step_ms"].as_f64().unwrap_or(0.0),
+            r["clips_per_s"].as_f64().unwrap_or(0.0)
+        );
+    }
+    let ours = rows[0]["step_ms"].as_f64().unwrap_or(f64::NAN);
+    println!(
+        "PyTorch (reference README, same machine): {TORCH_MS:.0} ms, {:.1} clips/s → burn takes {:.2}× its time",
+        8.0 * 1e3 / TORCH_MS,
+        ours / TORCH_MS
+    );
+    Ok(())
+}

@@ -1,0 +1,67 @@
+//! The shipped model (models/default) on subjects it never saw, and a short headless demo.
+
+use std::path::{Path, PathBuf};
+
+use facepilot_data::generate::{GenConfig, generate};
+use facepilot_model::Gba;
+use facepilot_model::engine::FastGba;
+use facepilot_model::infer::cpu;
+use facepilot_train::train::predict_windows;
+use facepilot_train::{ClipSet, Evaluation, Sampling};
+
+fn model_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default")
+}
+
+#[test]
+fn the_shipped_model_meets_the_targets_on_unseen_subjects() {
+    let (config, net) = Gba::load(&model_dir().join("model.safetensors"), &cpu()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    // Subjects and a seed that training never used (see models/README.md).
+    let c = GenConfig {
+        out: dir.path().to_path_buf(),
+        subjects: 25,
+        first_subject: 70_000,
+        clips_per_class: 2,
+        frames: 16,
+        size: config.image_size,
+        seed: 4242,
+    };
+    generate(&c, |_, _| {}).unwrap();
+    let sampling = Sampling { frames: config.frames, stride: config.frame_stride };
+    let set =
+        ClipSet::load(dir.path(), Some(&config.classes()), config.image_size, sampling.span(), &|_, _| {}).unwrap();
+    assert_eq!(set.clips.len(), 25 * 2 * 11);
+    let idx: Vec<usize> = (0..set.clips.len()).collect();
+    let logits = predict_windows(&FastGba::new(&net), &set, sampling, &idx, 16);
+    let e = Evaluation::compute(&set, &idx, &logits);
+    let report = e.markdown();
+    assert!(e.accuracy >= 0.995, "accuracy {:.4}\n{report}", e.accuracy);
+    assert!(e.min_recall.1 >= 0.98, "recall of {} is {:.3}\n{report}", e.min_recall.0, e.min_recall.1);
+    assert!(e.neutral_as_gesture.unwrap() <= 0.005, "neutral taken for a gesture\n{report}");
+}
+
+#[test]
+fn a_headless_demo_gives_every_scripted_command_and_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("demo.json");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/ci.script");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_facepilot"))
+        .args(["demo", "--headless", "--fast", "--quiet", "--script"])
+        .arg(&script)
+        .arg("--model")
+        .arg(model_dir())
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(v["gestures_performed"], 20, "{text}");
+    assert!(v["executed_ratio"].as_f64().unwrap() >= 0.98, "{text}");
+    assert_eq!(v["false_commands"], 0, "{text}");
+    for key in ["fps", "detection_delay_ms", "round_trip_ms", "apex_to_executed_ms", "course_time_s"] {
+        assert!(v.get(key).is_some(), "summary lacks {key}");
+    }
+}

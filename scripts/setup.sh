@@ -2,6 +2,7 @@
 # Installs what facepilot needs beyond the Rust toolchain, on Debian. Safe to run again.
 #   scripts/setup.sh            the core (nothing extra today beyond a C compiler and python3)
 #   scripts/setup.sh --bench    also ONNX Runtime + NumPy, for `facepilot bench model`'s anchor
+#   scripts/setup.sh --camera   also libclang-dev (and V4L headers) for `--features camera`
 set -euo pipefail
 need=()
 command -v cc >/dev/null || need+=(build-essential)
@@ -11,6 +12,11 @@ if [ ${#need[@]} -gt 0 ]; then
   sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
   $sudo_cmd apt-get update
   $sudo_cmd apt-get install -y "${need[@]}"
+fi
+if [ "${1:-}" = "--camera" ]; then
+  sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
+  $sudo_cmd apt-get update
+  $sudo_cmd apt-get install -y libclang-dev libv4l-dev
 fi
 if [ "${1:-}" = "--bench" ]; then
   python3 -m pip install --quiet onnxruntime numpy

@@ -132,8 +132,10 @@ impl Actor {
     pub fn new(subject: u64, seed: u64, script: &Script) -> Self {
         let mut r = Rng::derive(seed, subject, 0xac70);
         let mut scene = Scene::new(Identity::new(subject), &mut r);
-        // A camera view: the face smaller than in a crop, so it can move and be found.
-        scene.scale = 0.3;
+        // A camera view: the face smaller than in a crop, so it can move and be found. At a
+        // quarter of the side, a 160² camera's face crop is 80 px: the model's input at the
+        // pixel scale training frames were rendered at.
+        scene.scale = 0.25;
         scene.center = (0.5, 0.5);
         let performances: Vec<Performance> = script
             .steps
@@ -265,7 +267,7 @@ mod tests {
         assert_eq!(a.expression(5).1, None);
         let (rgb, truth) = a.frame(apex, 96);
         assert_eq!(rgb.len(), 96 * 96 * 3);
-        assert!(truth.face.2 > 50.0 && truth.face.2 < 64.0);
+        assert!((truth.face.2 - 48.0).abs() < 0.01);
         // Deterministic.
         assert_eq!(Actor::new(3, 7, &script).frame(40, 64).0, a.frame(40, 64).0);
     }

@@ -87,9 +87,10 @@ pub fn confusion_png(e: &Evaluation, path: &Path) -> Result<()> {
     let cell = 40i64;
     let label_w = e.classes.iter().map(|c| text_width(c, 2)).max().unwrap_or(0) as i64 + 16;
     let (left, top) = (label_w + 24, 56i64);
-    let (w, h) = (left + k * cell + 24, top + k * cell + label_w + 24);
-    let mut c = Canvas::new(w as u32, h as u32);
     let title = format!("CONFUSION MATRIX  ACCURACY {:.2}%  N={}", e.accuracy * 100.0, e.clips);
+    let w = (left + k * cell + 24).max(left + text_width(&title, 2) as i64 + 16);
+    let h = top + k * cell + label_w + 24;
+    let mut c = Canvas::new(w as u32, h as u32);
     c.text(left, 12, &title, 2, INK, false);
     c.text(left, 34, "ROWS: TRUE CLASS   COLUMNS: PREDICTED", 1, INK, false);
     for (i, row) in e.confusion.iter().enumerate() {

@@ -40,11 +40,14 @@ pub struct Pilot {
     backed: bool,
     picks: usize,
     stop_m: f32,
+    /// Whether the robot drives (its last motion command was FWD or BWD, and it is armed);
+    /// turns and speed changes keep it driving.
+    driving: bool,
 }
 
 impl Default for Pilot {
     fn default() -> Self {
-        Self { phase: Phase::Setup, setup: 0, backed: false, picks: 0, stop_m: PICK_STOP_M }
+        Self { phase: Phase::Setup, setup: 0, backed: false, picks: 0, stop_m: PICK_STOP_M, driving: false }
     }
 }
 
@@ -57,20 +60,15 @@ fn dist(s: &RobotState, p: (f32, f32)) -> f32 {
     ((p.0 - s.pose.x).powi(2) + (p.1 - s.pose.y).powi(2)).sqrt()
 }
 
-fn moving(s: &RobotState) -> bool {
-    s.armed
-        && matches!(
-            s.last_command,
-            Some(
-                Command::Forward | Command::Backward | Command::TurnLeft | Command::TurnRight | Command::IncreaseSpeed
-            )
-        )
-        && s.last_command != Some(Command::Stop)
-}
-
 impl Pilot {
     /// The next gesture, given the robot's latest state (`None`: wait).
     pub fn decide(&mut self, s: &RobotState) -> Option<&'static str> {
+        match s.last_command {
+            Some(Command::Forward | Command::Backward) => self.driving = true,
+            Some(Command::Stop | Command::Disarm) => self.driving = false,
+            _ => {}
+        }
+        self.driving &= s.armed;
         const SETUP: [&str; 6] = ["mouth_open", "head_tilt", "blink_left", "blink_right", "raise_eyebrows", "smile"];
         loop {
             match self.phase {
@@ -110,7 +108,7 @@ impl Pilot {
                     if s.pose.x > 0.9 && s.speed_level != 1 {
                         return Some("raise_eyebrows");
                     }
-                    if !moving(s) {
+                    if !self.driving {
                         return Some("smile");
                     }
                     return None;
@@ -149,7 +147,7 @@ impl Pilot {
                     if err.abs() > 0.3 {
                         return Some(if err > 0.0 { "blink_left" } else { "blink_right" });
                     }
-                    if !moving(s) || s.last_command == Some(Command::Backward) {
+                    if !self.driving || s.last_command == Some(Command::Backward) {
                         return Some("smile");
                     }
                     return None;

@@ -129,3 +129,16 @@ fn the_streaming_recognizer_matches_the_network_on_each_window() {
         }
     }
 }
+
+/// A real camera delivers frames. Needs a camera:
+/// `cargo test --release -p facepilot-vision --features camera -- --ignored`.
+#[cfg(feature = "camera")]
+#[test]
+#[ignore]
+fn a_real_camera_gives_frames() {
+    let mut cam = source::open("camera:0", &SourceOptions::default()).expect("no camera 0");
+    for _ in 0..10 {
+        let f = cam.next_frame().unwrap().unwrap();
+        assert!(f.width >= 160 && f.height >= 120 && f.rgb.len() == f.width * f.height * 3);
+    }
+}

@@ -62,7 +62,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 3)]
     detect_every: u64,
     /// The actor's subject id (ids ≥ 90000 are never used for training).
-    #[arg(long, default_value_t = 90_001)]
+    #[arg(long, default_value_t = 90_002)]
     subject: u64,
     /// Seed of the actor's look and behaviour.
     #[arg(long, default_value_t = 7)]

@@ -8,19 +8,18 @@ use std::time::Instant;
 
 use burn::module::Module;
 use burn::nn::loss::CrossEntropyLossConfig;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use facepilot_data::augment::Augment;
 use facepilot_data::preprocess::normalise_into;
 use facepilot_data::rng::Rng;
 use facepilot_model::Gba;
-use facepilot_model::infer::values;
 use facepilot_model::linear::Linear;
 use rayon::prelude::*;
 
 use crate::clips::ClipSet;
-use crate::train::loss_and_correct;
+use crate::train::descend;
 
 /// The network's frame path with a temporary classifier on top.
 #[derive(Module, Debug)]
@@ -102,12 +101,9 @@ pub fn pretrain_frames(
                 .collect();
             let b = chunk.len();
             let xt = Tensor::<4>::from_data(TensorData::new(x, [b, 3, s, s]), &device);
-            let yt = Tensor::<1, Int>::from_data(TensorData::new(y.clone(), [b]), &device);
             let logits = model.head.forward(model.net.frame_features(xt));
-            let loss = ce.forward(logits.clone(), yt);
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(lr, model, grads);
-            let (l, c) = loss_and_correct(&values(logits.detach()), k, &y);
+            let (l, c);
+            (model, l, c) = descend(model, &mut optim, &ce, lr, logits, &y);
             loss_sum += l;
             correct += c;
             seen += b;

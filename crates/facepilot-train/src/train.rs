@@ -206,6 +206,25 @@ pub fn loss_and_correct(logits: &[f32], k: usize, labels: &[i64]) -> (f64, usize
     (loss, correct)
 }
 
+/// One Adam step on the cross-entropy of `logits` (computed by `model`) against `labels`;
+/// returns the updated model, the summed loss and the correct count of the batch.
+pub fn descend<M: Module>(
+    model: M,
+    optim: &mut burn::optim::ModuleOptimizer,
+    ce: &burn::nn::loss::CrossEntropyLoss,
+    lr: f64,
+    logits: Tensor<2>,
+    labels: &[i64],
+) -> (M, f64, usize) {
+    let [b, k] = logits.dims();
+    let targets = Tensor::<1, Int>::from_data(TensorData::new(labels.to_vec(), [b]), &logits.device());
+    let loss = ce.forward(logits.clone(), targets);
+    let grads = GradientsParams::from_grads(loss.backward(), &model);
+    let model = optim.step(lr, model, grads);
+    let (l, c) = loss_and_correct(&values(logits.detach()), k, labels);
+    (model, l, c)
+}
+
 /// Logits of the evaluation windows of `idx`, with the fast inference path.
 pub fn predict_windows(net: &FastGba, set: &ClipSet, sampling: Sampling, idx: &[usize], batch: usize) -> Vec<f32> {
     let device = cpu();
@@ -401,12 +420,9 @@ pub fn train_run(
                 fill_batch(set, sampling, &idx, opts.augment, opts.seed ^ ((epoch as u64) << 32 | step as u64), true);
             let b = idx.len();
             let x = Tensor::<5>::from_data(TensorData::new(x, [b, sampling.frames, 3, s, s]), &device);
-            let yt = Tensor::<1, Int>::from_data(TensorData::new(y.clone(), [b]), &device);
             let logits = model.forward(x);
-            let loss = ce.forward(logits.clone(), yt);
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(lr, model, grads);
-            let (l, c) = loss_and_correct(&values(logits.detach()), k, &y);
+            let (l, c);
+            (model, l, c) = descend(model, &mut optim, &ce, lr, logits, &y);
             loss_sum += l;
             correct += c;
             seen += b;

@@ -147,6 +147,10 @@ impl Pilot {
                     if err.abs() > 0.3 {
                         return Some(if err > 0.0 { "blink_left" } else { "blink_right" });
                     }
+                    // Carry the parcel slowly, so it stops over the zone.
+                    if s.speed_level != 1 {
+                        return Some("raise_eyebrows");
+                    }
                     if !self.driving || s.last_command == Some(Command::Backward) {
                         return Some("smile");
                     }

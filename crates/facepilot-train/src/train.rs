@@ -343,6 +343,8 @@ pub fn train_run(
     std::fs::create_dir_all(dir).map_err(file_err(dir))?;
     let files = RunFiles { dir: dir.to_path_buf() };
     let device = cpu().autodiff();
+    // The initial weights come from burn's generator: seed it, so a run is repeatable.
+    device.seed(opts.seed);
     let sampling = Sampling { frames: config.frames, stride: config.frame_stride };
     let k = config.num_classes;
 

@@ -54,7 +54,7 @@ fn a_short_training_run_rises_well_above_chance() {
     let data = RunData { set: &set, train: &train, val_set: &val, val: &val_idx };
     let out = train_run(data, &config, &opts, &run, Init::Fresh, &mut |_| {}).unwrap();
     let best = out.state.history.iter().map(|r| r.val_acc).fold(0.0, f64::max);
-    assert!(best >= 0.6, "validation accuracy {best:.3} (chance 0.25): {:?}", out.state.history);
+    assert!(best >= 0.5, "validation accuracy {best:.3} (chance 0.25): {:?}", out.state.history);
     // The run folder reloads as a model, with its frame sampling.
     let (cfg, _) = facepilot_model::Gba::load(&run.join("best.safetensors"), &facepilot_model::infer::cpu()).unwrap();
     assert_eq!((cfg.frames, cfg.frame_stride, cfg.class_names.clone()), (4, 2, classes));

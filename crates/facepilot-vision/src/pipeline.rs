@@ -47,7 +47,7 @@ pub struct FrameOutput {
 
 /// The recognizer as a whole.
 pub struct Pipeline {
-    detector: Option<FaceDetector>,
+    detector: FaceDetector,
     mode: FaceMode,
     tracker: Tracker,
     recognizer: StreamingRecognizer,
@@ -60,11 +60,8 @@ impl Pipeline {
     /// A pipeline for a trained network and a bindings profile.
     pub fn new(config: GbaConfig, net: &Gba, profile: &Profile, mode: FaceMode) -> Result<Self, String> {
         let classes = config.classes();
-        let detector = match mode {
-            FaceMode::Detector { .. } | FaceMode::Truth => Some(FaceDetector::new()?),
-        };
         Ok(Self {
-            detector,
+            detector: FaceDetector::new()?,
             mode,
             tracker: Tracker::default(),
             events: EventEngine::new(profile, &classes),
@@ -107,10 +104,8 @@ impl Pipeline {
                 FaceMode::Truth => 1,
             };
             let tracked = !self.tracker.lost(t, 100);
-            if (!tracked || f.index.is_multiple_of(every))
-                && let Some(d) = self.detector.as_mut()
-            {
-                let found = d.detect(&f.rgb, f.width, f.height).into_iter().next();
+            if !tracked || f.index.is_multiple_of(every) {
+                let found = self.detector.detect(&f.rgb, f.width, f.height).into_iter().next();
                 self.tracker.update(found, t);
                 detection = Some(found);
             }

@@ -258,7 +258,8 @@ fn run_ort(script: &PathBuf, threads: usize, runs: usize, warmup: usize) -> Resu
     serde_json::from_str(line).with_context(|| format!("parsing the anchor's output: {text}"))
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
+/// The `q` quantile of sorted values (NaN when empty).
+pub(super) fn percentile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
     }

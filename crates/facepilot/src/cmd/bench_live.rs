@@ -20,6 +20,7 @@ use facepilot_vision::{FaceMode, FrameSource, Pace, Pipeline};
 use serde_json::json;
 
 use super::Common;
+use super::bench::percentile;
 use super::eval::load_model;
 
 /// `bench pipeline`.
@@ -52,12 +53,10 @@ pub struct TrainBench {
     steps: usize,
 }
 
-fn pct(mut v: Vec<f64>, q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
+/// `v` sorted, for [`percentile`].
+fn sorted(mut v: Vec<f64>) -> Vec<f64> {
     v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
+    v
 }
 
 /// Frames through the whole recognizer, as fast as they come.
@@ -84,10 +83,11 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
         let wall = t0.elapsed().as_secs_f64();
         let n = proc.len();
         let sum: f64 = proc.iter().sum();
+        let (proc, render) = (sorted(proc), sorted(render));
         rows.push(json!({
             "case": name, "frames": n,
-            "recognizer_ms": {"p50": pct(proc.clone(), 0.5), "p99": pct(proc.clone(), 0.99), "mean": sum / n as f64},
-            "render_ms": {"p50": pct(render.clone(), 0.5)},
+            "recognizer_ms": {"p50": percentile(&proc, 0.5), "p99": percentile(&proc, 0.99), "mean": sum / n as f64},
+            "render_ms": {"p50": percentile(&render, 0.5)},
             "recognizer_max_fps": 1e3 * n as f64 / sum,
             "end_to_end_fps": n as f64 / wall,
             "core_share_at_30fps": sum / n as f64 * 30.0 / 1e3,
@@ -102,7 +102,8 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
         let _ = facepilot_model::infer::values(folded.classify(feats.clone()));
         cl.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    let classify = json!({"p50": pct(cl.clone(), 0.5), "p99": pct(cl, 0.99)});
+    let cl = sorted(cl);
+    let classify = json!({"p50": percentile(&cl, 0.5), "p99": percentile(&cl, 0.99)});
     if common.json {
         println!("{}", json!({"cases": rows, "classify_ms": classify}));
         return Ok(());
@@ -150,10 +151,11 @@ pub fn detector(b: DetectorBench, common: &Common) -> Result<()> {
             }
         }
     }
+    let (ious, ms) = (sorted(ious), sorted(ms));
     let v = json!({
         "frames": n, "found": found, "found_rate": found as f64 / n as f64,
-        "iou_mean": ious.iter().sum::<f64>() / ious.len().max(1) as f64, "iou_p10": pct(ious.clone(), 0.1),
-        "ms_p50": pct(ms.clone(), 0.5), "ms_p99": pct(ms, 0.99), "size": b.size, "crop_per_box": CROP_PER_BOX,
+        "iou_mean": ious.iter().sum::<f64>() / ious.len().max(1) as f64, "iou_p10": percentile(&ious, 0.1),
+        "ms_p50": percentile(&ms, 0.5), "ms_p99": percentile(&ms, 0.99), "size": b.size, "crop_per_box": CROP_PER_BOX,
     });
     if common.json {
         println!("{v}");
@@ -200,7 +202,7 @@ pub fn train(b: TrainBench, common: &Common) -> Result<()> {
                 times.push(t0.elapsed().as_secs_f64() * 1e3);
             }
         }
-        let ms = pct(times, 0.5);
+        let ms = percentile(&sorted(times), 0.5);
         rows.push(json!({"case": name, "step_ms": ms, "clips_per_s": batch as f64 * 1e3 / ms}));
     }
     let torch = json!({"step_ms": TORCH_MS, "clips_per_s": 8.0 * 1e3 / TORCH_MS});

@@ -45,6 +45,13 @@ pub fn wait_connected(client: &mut Client, timeout: Duration) -> Result<()> {
     anyhow::bail!("no connection to the robot within {:.0} s", timeout.as_secs_f64())
 }
 
+/// Records the robot's answer to a command; returns the state it carried.
+fn record_ack(log: &mut SessionLog, ack: facepilot_protocol::Ack, round_trip_us: u64) -> RobotState {
+    let refused = ack.status == AckStatus::Rejected;
+    log.acks.insert(ack.seq, Acked { executed_at_us: ack.executed_at_us, round_trip_us, refused });
+    ack.state
+}
+
 /// Runs the loop until the source ends, the duration passes or the pilot is done.
 pub fn run_loop(
     source: &mut dyn FrameSource,
@@ -122,8 +129,6 @@ pub fn run_loop(
                     if ack.status == AckStatus::Duplicate {
                         continue;
                     }
-                    let refused = ack.status == AckStatus::Rejected;
-                    log.acks.insert(ack.seq, Acked { executed_at_us: ack.executed_at_us, round_trip_us, refused });
                     if opts.print {
                         let why = ack.reason.as_deref().map(|r| format!(" ({r})")).unwrap_or_default();
                         line(
@@ -139,7 +144,7 @@ pub fn run_loop(
                     if pending == Some(ack.seq) {
                         pending = None;
                     }
-                    state = Some(ack.state);
+                    state = Some(record_ack(&mut log, ack, round_trip_us));
                 }
                 ClientEvent::State(s) => state = Some(s),
                 ClientEvent::LinkLost(_) if opts.print => line(t0, "link lost; reconnecting"),
@@ -186,9 +191,7 @@ pub fn run_loop(
     while Instant::now() < until && log.sent.iter().any(|s| !log.acks.contains_key(&s.seq)) {
         match client.try_event() {
             Some(ClientEvent::Ack { ack, round_trip_us, .. }) if ack.status != AckStatus::Duplicate => {
-                let refused = ack.status == AckStatus::Rejected;
-                log.acks.insert(ack.seq, Acked { executed_at_us: ack.executed_at_us, round_trip_us, refused });
-                state = Some(ack.state);
+                state = Some(record_ack(&mut log, ack, round_trip_us));
             }
             Some(ClientEvent::State(s)) => state = Some(s),
             Some(_) => {}

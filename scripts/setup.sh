@@ -3,6 +3,8 @@
 #   scripts/setup.sh            the core (nothing extra today beyond a C compiler and python3)
 #   scripts/setup.sh --bench    also ONNX Runtime + NumPy, for `facepilot bench model`'s anchor
 #   scripts/setup.sh --camera   also libclang-dev (and V4L headers) for `--features camera`
+#   scripts/setup.sh --view     also what the windows need to run here: X client libraries, the
+#                               Vulkan loader, Xvfb and Mesa's software Vulkan (no GPU, no display)
 set -euo pipefail
 need=()
 command -v cc >/dev/null || need+=(build-essential)
@@ -17,6 +19,14 @@ if [ "${1:-}" = "--camera" ]; then
   sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
   $sudo_cmd apt-get update
   $sudo_cmd apt-get install -y libclang-dev libv4l-dev
+fi
+if [ "${1:-}" = "--view" ]; then
+  sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
+  if ! command -v xvfb-run >/dev/null || ! ls /usr/share/vulkan/icd.d/lvp_icd.*.json >/dev/null 2>&1; then
+    $sudo_cmd apt-get update
+    DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y xvfb xauth mesa-vulkan-drivers libvulkan1 \
+      libx11-6 libxcursor1 libxrandr2 libxi6 libxkbcommon-x11-0
+  fi
 fi
 if [ "${1:-}" = "--bench" ]; then
   python3 -m pip install --quiet onnxruntime numpy

@@ -38,6 +38,8 @@ pub enum BackendRequest {
         command: Command,
         /// Server time it arrived.
         received_at_us: u64,
+        /// The client's send time, from its message (its clock, not ours).
+        sent_at_us: u64,
         /// Where the outcome goes.
         reply: oneshot::Sender<Execution>,
     },
@@ -370,7 +372,13 @@ async fn command(shared: &Shared, peer: &Peer, c: CommandMsg) -> Option<Message>
         Verdict::Reject(reason) => ack(AckStatus::Rejected, Some(reason), received_at_us, current()),
         Verdict::Apply => {
             let (tx, rx) = oneshot::channel();
-            let req = BackendRequest::Execute { robot: peer.robot, command: c.command, received_at_us, reply: tx };
+            let req = BackendRequest::Execute {
+                robot: peer.robot,
+                command: c.command,
+                received_at_us,
+                sent_at_us: c.sent_at_us,
+                reply: tx,
+            };
             let outcome = match shared.backend.send(req).await {
                 Ok(()) => tokio::time::timeout(Duration::from_secs(2), rx).await.ok().and_then(Result::ok),
                 Err(_) => None,

@@ -50,6 +50,12 @@ impl LapTimer {
         }
     }
 
+    /// Seconds on the lap clock at `now_s`: running from the first drive command, frozen at
+    /// the finish; `None` before the start.
+    pub fn elapsed_s(&self, now_s: f64) -> Option<f64> {
+        self.started_s.map(|s| self.finished_s.unwrap_or(now_s) - s)
+    }
+
     /// Progress as the wire reports it.
     pub fn progress(&self) -> CourseProgress {
         CourseProgress {

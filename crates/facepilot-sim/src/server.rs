@@ -23,6 +23,9 @@ pub struct CommandLog {
     pub command: Command,
     /// `None` when executed, else why it was refused.
     pub refused: Option<String>,
+    /// The client's send time (µs, its clock: on one machine, `t_us − sent_at_us` is the
+    /// one-way link latency).
+    pub sent_at_us: u64,
 }
 
 /// A running simulator server.
@@ -81,7 +84,7 @@ async fn run(
             req = rx.recv() => match req {
                 None => return world,
                 Some(BackendRequest::Alive { robot }) => world.alive(robot),
-                Some(BackendRequest::Execute { robot, command, reply, .. }) => {
+                Some(BackendRequest::Execute { robot, command, sent_at_us, reply, .. }) => {
                     let result = world.execute(robot, command);
                     let t_us = now_us();
                     let state = world.state(robot, t_us);
@@ -90,6 +93,7 @@ async fn run(
                         robot: state.robot.clone(),
                         command,
                         refused: result.as_ref().err().cloned(),
+                        sent_at_us,
                     });
                     states.send_modify(|s| if let Some(slot) = s.get_mut(robot) { *slot = state.clone() });
                     let _ = reply.send(Execution { result, executed_at_us: t_us, state });

@@ -59,6 +59,8 @@ pub struct Snapshot {
     pub robots: Vec<RobotState>,
     /// Each object: name, position (x, y, z), held.
     pub objects: Vec<ObjectState>,
+    /// Each robot's lap clock, seconds (`None`: no course, or not started).
+    pub lap_clock_s: Vec<Option<f64>>,
 }
 
 /// One object's place.
@@ -377,6 +379,7 @@ impl World {
                     }
                 })
                 .collect(),
+            lap_clock_s: self.robots.iter().map(|r| r.lap.as_ref().and_then(|l| l.elapsed_s(self.time_s()))).collect(),
         }
     }
 }

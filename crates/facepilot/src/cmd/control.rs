@@ -11,8 +11,9 @@ use crossterm::event::{Event, EventStream, KeyCode, KeyEvent, KeyEventKind, KeyM
 use crossterm::{cursor, execute, terminal};
 use facepilot_protocol::bindings::Profile;
 use facepilot_protocol::{AckStatus, Client, ClientEvent, Command};
-use facepilot_vision::{FaceMode, Pace, Pipeline, SourceOptions};
+use facepilot_vision::{FaceMode, Monitor, Pace, Pipeline, SourceOptions};
 
+use super::window::WindowArgs;
 use super::{Link, runtime};
 
 /// Arguments of `facepilot control`.
@@ -48,6 +49,12 @@ pub struct ControlArgs {
     /// Write the session summary here as JSON.
     #[arg(long, value_name = "FILE")]
     summary: Option<PathBuf>,
+    /// Show the recognizer in a window: the frame and face box, class probabilities against
+    /// their thresholds, the command log with acks, the link, FPS and detection delay.
+    #[arg(long, requires = "source")]
+    gui: bool,
+    #[command(flatten)]
+    window: WindowArgs,
     #[command(flatten)]
     link: Link,
 }
@@ -77,7 +84,17 @@ pub fn key_command(key: &KeyEvent) -> Option<Command> {
 /// Runs `facepilot control`.
 pub fn run(a: ControlArgs) -> Result<()> {
     if let Some(spec) = a.source.clone() {
-        return run_source(&a, &spec);
+        if a.gui && super::window::available() {
+            super::window::leave_a_core_to_the_recognizer();
+            let window = a.window.clone();
+            return super::window::alongside("facepilot control", None, &window, move |ready| {
+                run_source(&a, &spec, Some(ready))
+            });
+        }
+        if a.gui {
+            eprintln!("warning: no window (no display, or built without `view`); running headless");
+        }
+        return run_source(&a, &spec, None);
     }
     anyhow::ensure!(a.keyboard, "say how to control: --source SOURCE (the recognizer) or --keyboard");
     anyhow::ensure!(
@@ -173,7 +190,7 @@ async fn drive(mut client: Client, addr: &str) -> Result<()> {
 }
 
 /// `--source`: the recognizer loop against the robot at `--connect`.
-fn run_source(a: &ControlArgs, spec: &str) -> Result<()> {
+fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) -> Result<()> {
     facepilot_model::infer::set_threads(1);
     let (config, net) = super::eval::load_model(&a.model)?;
     let profile = match &a.profile {
@@ -193,7 +210,18 @@ fn run_source(a: &ControlArgs, spec: &str) -> Result<()> {
     let _guard = rt.enter();
     let mut client = Client::start(a.link.config(&a.connect));
     super::live::wait_connected(&mut client, Duration::from_secs(5))?;
-    let lo = super::live::LoopOptions { duration_s: a.duration, print: true, record: a.record.as_deref(), pilot: None };
+    let monitor = gui.map(|ready| {
+        let m = Monitor::new(&source.describe(), pipeline.classes(), pipeline.thresholds());
+        ready.send(m.clone());
+        m
+    });
+    let lo = super::live::LoopOptions {
+        duration_s: a.duration,
+        print: true,
+        record: a.record.as_deref(),
+        pilot: None,
+        monitor: monitor.clone(),
+    };
     let (log, _) = super::live::run_loop(source.as_mut(), &mut pipeline, &mut client, lo)?;
     client.shutdown();
     let truth = source.actor_mut().map(|actor| actor.performances.clone());
@@ -201,6 +229,9 @@ fn run_source(a: &ControlArgs, spec: &str) -> Result<()> {
     if let Some(p) = &a.summary {
         std::fs::write(p, serde_json::to_string_pretty(&summary)?)
             .with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(m) = &monitor {
+        m.lock().finished = Some("the source ended; the window closes in a few seconds".into());
     }
     println!("{}", summary.text());
     Ok(())

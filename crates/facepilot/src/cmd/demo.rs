@@ -14,13 +14,14 @@ use facepilot_protocol::server::ServerConfig;
 use facepilot_protocol::{Client, ClientConfig};
 use facepilot_sim::{Arena, World, server::start};
 use facepilot_vision::pilot::Pilot;
-use facepilot_vision::score::summarise;
+use facepilot_vision::score::{Summary, summarise};
 use facepilot_vision::source::SyntheticSource;
-use facepilot_vision::{FaceMode, FrameSource, Pace, Pipeline};
+use facepilot_vision::{FaceMode, FrameSource, Monitor, Pace, Pipeline};
 
 use super::eval::load_model;
 use super::live::{LoopOptions, run_loop, wait_connected};
 use super::runtime;
+use super::window::WindowArgs;
 
 /// Which face boxes the recognizer uses.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -34,7 +35,7 @@ pub enum FaceArg {
 /// Arguments of `facepilot demo`.
 #[derive(Args, Debug)]
 pub struct DemoArgs {
-    /// No window (this build has none yet: the demo always prints its log).
+    /// No window, even when there is a display: the printed log is the demo.
     #[arg(long)]
     headless: bool,
     /// Stop after this many seconds (default: when the course is done, at most 180 s).
@@ -76,10 +77,41 @@ pub struct DemoArgs {
     /// No per-event log.
     #[arg(long)]
     no_log: bool,
+    #[command(flatten)]
+    window: WindowArgs,
 }
 
 /// Runs `facepilot demo`.
 pub fn run(a: DemoArgs) -> Result<()> {
+    let windowed = !a.headless && super::window::available();
+    if windowed {
+        super::window::leave_a_core_to_the_recognizer();
+    }
+    let rt = runtime()?;
+    let names = vec!["r0".to_string()];
+    let arena = Arena::with_course("gates").map_err(anyhow::Error::msg)?;
+    let mut sc = ServerConfig::new(names.clone());
+    sc.port = 0;
+    let sim = rt.block_on(start(World::new(arena.clone(), &names), sc)).context("starting the simulator")?;
+    let addr = format!("127.0.0.1:{}", sim.server.ports[0].tcp);
+    let window = a.window.clone();
+    let handle = rt.handle().clone();
+    let summary = if windowed {
+        super::window::alongside("facepilot demo", Some((&sim, arena)), &window, move |ready| {
+            drive(a, &addr, &handle, Some(ready))
+        })
+    } else {
+        drive(a, &addr, &handle, None)
+    };
+    let _ = rt.block_on(sim.shutdown());
+    summary.map(|_| ())
+}
+
+/// The actor, the recognizer and the link against the simulator at `addr`, until the course is
+/// done or the time is up, then the summary (printed, and to `--json`); with `gui`, the loop's
+/// monitor goes to the window first.
+fn drive(a: DemoArgs, addr: &str, rt: &tokio::runtime::Handle, gui: Option<super::window::Ready>) -> Result<Summary> {
+    let _guard = rt.enter();
     // One core for the recognizer, the other for the actor's renderer, the link and the sim.
     facepilot_model::infer::set_threads(1);
     let (config, net) = load_model(&a.model)?;
@@ -102,37 +134,40 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let seconds = a.duration.unwrap_or(if pilot.is_some() { 180.0 } else { script.duration_s() as f64 + 1.0 });
     let pace = if a.fast { Pace::Fast } else { Pace::RealTime };
     let mut source = SyntheticSource::new(a.subject, a.seed, &script, seconds as f32, 160, pace);
-
-    let rt = runtime()?;
-    let _guard = rt.enter();
-    let names = vec!["r0".to_string()];
-    let arena = Arena::with_course("gates").map_err(anyhow::Error::msg)?;
-    let mut sc = ServerConfig::new(names.clone());
-    sc.port = 0;
-    let sim = rt.block_on(start(World::new(arena, &names), sc)).context("starting the simulator")?;
-    let port = sim.server.ports[0].tcp;
-    let addr = format!("127.0.0.1:{port}");
     let quiet = a.quiet;
     if !quiet {
         eprintln!("simulator on {addr}; {}; model {}; face: {:?}", source.describe(), a.model.display(), a.face);
-        if !a.headless {
-            eprintln!("(no window in this build: the log below is the demo)");
-        }
     }
     let mut cc = ClientConfig::new(addr, "demo", "r0");
     cc.subscribe = true; // the pilot watches the robot's state
     let mut client = Client::start(cc);
     wait_connected(&mut client, Duration::from_secs(5))?;
-    let opts =
-        LoopOptions { duration_s: Some(seconds), print: !quiet && !a.no_log, record: a.record.as_deref(), pilot };
+    let monitor = gui.map(|ready| {
+        let m = Monitor::new(&source.describe(), pipeline.classes(), pipeline.thresholds());
+        ready.send(m.clone());
+        m
+    });
+    let opts = LoopOptions {
+        duration_s: Some(seconds),
+        print: !quiet && !a.no_log,
+        record: a.record.as_deref(),
+        pilot,
+        monitor: monitor.clone(),
+    };
     let (log, _) = run_loop(&mut source, &mut pipeline, &mut client, opts)?;
     client.shutdown();
-    let _ = rt.block_on(sim.shutdown());
     let summary = summarise(&log, Some(&source.actor().performances));
+    if let Some(m) = &monitor {
+        let course = summary.course_time_s.map_or("course not finished".into(), |s| format!("course in {s:.1} s"));
+        m.lock().finished = Some(format!(
+            "demo over: {course}, {:.0} % of gestures executed; the window closes in a few seconds",
+            summary.executed_ratio * 100.0
+        ));
+    }
     if let Some(p) = &a.json {
         std::fs::write(p, serde_json::to_string_pretty(&summary)?)
             .with_context(|| format!("writing {}", p.display()))?;
     }
     println!("{}", summary.text());
-    Ok(())
+    Ok(summary)
 }

@@ -10,10 +10,11 @@ use anyhow::{Context, Result};
 use facepilot_data::CLASSES;
 use facepilot_protocol::message::RobotState;
 use facepilot_protocol::{AckStatus, Client, ClientEvent, Command, now_us};
+use facepilot_vision::monitor::{CommandStatus, LiveFrame, LogEntry};
 use facepilot_vision::pilot::{Phase, Pilot};
 use facepilot_vision::score::{Acked, Sent, SessionLog};
 use facepilot_vision::source::Recorder;
-use facepilot_vision::{Event, FrameSource, Pipeline};
+use facepilot_vision::{Event, FrameSource, Monitor, Pipeline};
 
 /// How the loop runs.
 pub struct LoopOptions<'a> {
@@ -25,6 +26,8 @@ pub struct LoopOptions<'a> {
     pub record: Option<&'a Path>,
     /// Steer the synthetic actor from the robot's state.
     pub pilot: Option<Pilot>,
+    /// Publish the live state here, for a window (which may also ask the loop to stop).
+    pub monitor: Option<Monitor>,
 }
 
 fn line(t0: Instant, text: &str) {
@@ -67,6 +70,9 @@ pub fn run_loop(
     let mut idle_since: Option<u64> = None; // frame the actor became free
     let mut done_at: Option<Instant> = None;
     let t0 = Instant::now();
+    if let Some(m) = &opts.monitor {
+        m.lock().link = "connected".into(); // callers wait for the link before the loop
+    }
     loop {
         if let Some(d) = opts.duration_s
             && t0.elapsed().as_secs_f64() >= d
@@ -76,6 +82,9 @@ pub fn run_loop(
         if done_at.is_some_and(|t| t.elapsed() > Duration::from_millis(1500)) {
             break;
         }
+        if opts.monitor.as_ref().is_some_and(Monitor::stop_requested) {
+            break;
+        }
         let Some(frame) = source.next_frame()? else { break };
         if let Some(r) = recorder.as_mut() {
             r.write(&frame)?;
@@ -83,6 +92,15 @@ pub fn run_loop(
         log.frame_times.push(frame.captured_at_us);
         let out = pipeline.process(&frame);
         log.processing_us.push(out.processing_us);
+        if let Some(m) = &opts.monitor {
+            let mut s = m.lock();
+            let live =
+                LiveFrame { index: frame.index, width: frame.width, height: frame.height, rgb: frame.rgb.clone() };
+            s.on_frame(live, frame.captured_at_us, out.processing_us);
+            s.face = out.face;
+            s.face_lost = out.face.is_none();
+            s.probabilities = out.probabilities.clone();
+        }
         for ev in &out.events {
             let (gesture, command, prob) = match ev {
                 Event::Gesture { gesture, command: Some(c), probability, .. } => {
@@ -114,6 +132,17 @@ pub fn run_loop(
                 }
             }
             pending = Some(seq);
+            if let Some(m) = &opts.monitor {
+                let entry = LogEntry {
+                    t_s: t0.elapsed().as_secs_f64(),
+                    seq,
+                    gesture: gesture.clone(),
+                    probability: prob,
+                    command: command.to_string(),
+                    status: CommandStatus::Pending,
+                };
+                m.lock().on_sent(entry, sent_at_us.saturating_sub(frame.captured_at_us) as f64 / 1e3);
+            }
             log.sent.push(Sent {
                 seq,
                 gesture,
@@ -144,11 +173,34 @@ pub fn run_loop(
                     if pending == Some(ack.seq) {
                         pending = None;
                     }
+                    if let Some(m) = &opts.monitor {
+                        let ms = round_trip_us as f64 / 1e3;
+                        let status = match ack.status {
+                            AckStatus::Rejected => CommandStatus::Refused(ms),
+                            _ => CommandStatus::Executed(ms),
+                        };
+                        m.lock().on_outcome(ack.seq, status);
+                    }
                     state = Some(record_ack(&mut log, ack, round_trip_us));
                 }
                 ClientEvent::State(s) => state = Some(s),
-                ClientEvent::LinkLost(_) if opts.print => line(t0, "link lost; reconnecting"),
+                ClientEvent::Connected(_) => {
+                    if let Some(m) = &opts.monitor {
+                        m.lock().link = "connected".into();
+                    }
+                }
+                ClientEvent::LinkLost(why) => {
+                    if let Some(m) = &opts.monitor {
+                        m.lock().link = format!("lost ({why}); reconnecting");
+                    }
+                    if opts.print {
+                        line(t0, "link lost; reconnecting");
+                    }
+                }
                 ClientEvent::Dropped { seq, command, reason } => {
+                    if let Some(m) = &opts.monitor {
+                        m.lock().on_outcome(seq, CommandStatus::Dropped);
+                    }
                     if opts.print {
                         line(t0, &format!("  {command} seq {seq} dropped: {reason}"));
                     }

@@ -13,6 +13,7 @@ pub mod robot;
 pub mod send;
 pub mod sim;
 pub mod train;
+pub mod window;
 
 use clap::Args;
 

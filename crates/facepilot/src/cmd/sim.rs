@@ -7,6 +7,7 @@ use clap::Args;
 use facepilot_protocol::server::ServerConfig;
 use facepilot_sim::{Arena, World, server::start};
 
+use super::window::{Show, WindowArgs};
 use super::{Common, runtime};
 
 /// Arguments of `facepilot sim`.
@@ -30,11 +31,31 @@ pub struct SimArgs {
     /// Course: gates (two gates and a pick-and-place), or none.
     #[arg(long, default_value = "gates")]
     course: String,
-    /// Stop after this many seconds (default: run until Ctrl-C).
+    /// Stop after this many seconds (default: run until Ctrl-C, or until the window closes).
     #[arg(long)]
     duration: Option<f64>,
+    /// Show the arena in a 3D window (it only watches: the simulation is the headless one).
+    #[arg(long)]
+    view: bool,
+    #[command(flatten)]
+    window: WindowArgs,
     #[command(flatten)]
     common: Common,
+}
+
+fn print_entry(e: &facepilot_sim::server::CommandLog, common: &Common) -> Result<()> {
+    if common.quiet {
+        return Ok(());
+    }
+    if common.json {
+        println!("{}", serde_json::to_string(e)?);
+    } else {
+        match &e.refused {
+            None => eprintln!("{} {} executed", e.robot, e.command),
+            Some(why) => eprintln!("{} {} refused: {why}", e.robot, e.command),
+        }
+    }
+    Ok(())
 }
 
 /// Runs `facepilot sim`.
@@ -47,6 +68,12 @@ pub fn run(a: SimArgs) -> Result<()> {
     config.port = a.port;
     config.udp = a.udp;
     config.token = a.token.clone();
+    if a.view && super::window::available() {
+        return run_with_view(a, arena, names, config);
+    }
+    if a.view {
+        eprintln!("warning: no window (no display, or built without `view`); running headless");
+    }
     runtime()?.block_on(async move {
         let sim = start(World::new(arena, &names), config).await.context("starting the simulator")?;
         println!("{}", sim.server.ports_json());
@@ -64,17 +91,8 @@ pub fn run(a: SimArgs) -> Result<()> {
             tokio::select! {
                 _ = &mut until => break,
                 entry = log.recv() => match entry {
-                    Ok(e) if !a.common.quiet => {
-                        if a.common.json {
-                            println!("{}", serde_json::to_string(&e)?);
-                        } else {
-                            match &e.refused {
-                                None => eprintln!("{} {} executed", e.robot, e.command),
-                                Some(why) => eprintln!("{} {} refused: {why}", e.robot, e.command),
-                            }
-                        }
-                    }
-                    Ok(_) | Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                    Ok(e) => print_entry(&e, &a.common)?,
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
                     Err(_) => break,
                 },
             }
@@ -85,4 +103,33 @@ pub fn run(a: SimArgs) -> Result<()> {
         }
         Ok(())
     })
+}
+
+/// `--view`: the server on the runtime's threads, the window on this one, until it closes.
+fn run_with_view(a: SimArgs, arena: Arena, names: Vec<String>, config: ServerConfig) -> Result<()> {
+    let rt = runtime()?;
+    let sim = rt.block_on(start(World::new(arena.clone(), &names), config)).context("starting the simulator")?;
+    println!("{}", sim.server.ports_json());
+    let mut log = sim.log.subscribe();
+    let common = a.common.clone();
+    rt.spawn(async move {
+        loop {
+            match log.recv().await {
+                Ok(e) => {
+                    if let Err(err) = print_entry(&e, &common) {
+                        eprintln!("error: {err:#}");
+                    }
+                }
+                Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                Err(_) => break,
+            }
+        }
+    });
+    let show = Show { title: "facepilot sim", sim: Some((&sim, arena)), monitor: None, close_after_s: a.duration };
+    let shown = super::window::open(show, &a.window);
+    let world = rt.block_on(sim.shutdown());
+    if !a.common.quiet {
+        eprintln!("simulated {:.1} s; watchdog stops: {}", world.time_s(), world.watchdog_stops);
+    }
+    shown
 }

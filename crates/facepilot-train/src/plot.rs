@@ -199,9 +199,12 @@ fn panel(
             c.rect(p.0 as i64 - 2, p.1 as i64 - 2, 5, 5, *color);
         }
     }
+    // The legend goes where the curves are not: top right for losses (they fall), bottom right
+    // for accuracies (they rise).
     let lx = pl + pwid - 130;
-    c.rect(lx, pt + 6, 14, 4, TRAIN);
-    c.text(lx + 20, pt + 4, "TRAIN", 1, INK, false);
-    c.rect(lx + 64, pt + 6, 14, 4, VAL);
-    c.text(lx + 84, pt + 4, "VALID", 1, INK, false);
+    let ly = if range.is_some() { pt + phgt - 16 } else { pt + 4 };
+    c.rect(lx, ly + 2, 14, 4, TRAIN);
+    c.text(lx + 20, ly, "TRAIN", 1, INK, false);
+    c.rect(lx + 64, ly + 2, 14, 4, VAL);
+    c.text(lx + 84, ly, "VALID", 1, INK, false);
 }

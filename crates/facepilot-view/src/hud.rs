@@ -14,7 +14,6 @@ pub fn install(app: &mut App) {
     app.add_systems(EguiPrimaryContextPass, draw);
 }
 
-
 /// Draws the HUD (when there is an arena).
 pub fn draw(
     mut contexts: EguiContexts,

@@ -156,7 +156,13 @@ fn drive(a: DemoArgs, addr: &str, rt: &tokio::runtime::Handle, gui: Option<super
     };
     let (log, _) = run_loop(&mut source, &mut pipeline, &mut client, opts)?;
     client.shutdown();
-    let summary = summarise(&log, Some(&source.actor().performances));
+    let mut summary = summarise(&log, Some(&source.actor().performances));
+    if a.fast {
+        // Fast frames carry the actor's 30 FPS clock, which runs ahead of the wall clock the link
+        // stamps with: latencies measured from capture would be nonsense.
+        summary.detection_delay_ms = None;
+        summary.apex_to_executed_ms = None;
+    }
     if let Some(m) = &monitor {
         let course = summary.course_time_s.map_or("course not finished".into(), |s| format!("course in {s:.1} s"));
         m.lock().finished = Some(format!(

@@ -110,55 +110,61 @@ pub fn run(opts: ViewOptions) -> Result<(), ViewError> {
         (None, None) => return Err(ViewError::Empty),
     };
     let frame_time = Duration::from_secs_f64(1.0 / opts.max_fps.max(1.0));
-    let mut app = App::new();
-    app.add_plugins(
-        DefaultPlugins
-            .set(WindowPlugin {
-                primary_window: Some(Window {
-                    title: opts.title.clone(),
-                    resolution: WindowResolution::new(opts.size.0, opts.size.1),
-                    ..default()
-                }),
-                ..default()
-            })
-            .set(bevy::log::LogPlugin { filter: "warn,wgpu=error,naga=error".into(), ..default() }),
-    )
-    .add_plugins(EguiPlugin::default())
-    .insert_resource(WinitSettings {
-        focused_mode: UpdateMode::reactive(frame_time),
-        unfocused_mode: UpdateMode::reactive(frame_time),
-    })
-    .insert_resource(ClearColor(Color::srgb(0.09, 0.10, 0.12)))
-    .insert_resource(layout)
-    .add_systems(Startup, spawn_cameras)
-    .add_systems(
-        EguiPrimaryContextPass,
-        (style.before(gui::draw).before(hud::draw), fit_viewport.after(gui::draw).after(hud::draw)),
-    );
-    if let Some(sim) = opts.sim {
-        scene::install(&mut app, sim);
-        cameras::install(&mut app);
-        hud::install(&mut app);
-    }
-    if let Some(monitor) = opts.monitor.clone() {
-        gui::install(&mut app, monitor);
-    }
-    if let Some(path) = opts.screenshot {
-        capture::install(&mut app, path, opts.screenshot_after_s);
-    }
-    if let Some(s) = opts.close_after_s {
-        app.insert_resource(CloseAfter(s as f32)).add_systems(Last, close_after);
-    }
     // The window's own frame rate, reported when it closes.
     let frames = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let counter = frames.clone();
-    app.add_systems(Last, move || {
-        counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    });
     let opened = std::time::Instant::now();
-    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || app.run()));
+    // Bevy panics when it finds no GPU adapter (while building its plugins) or loses the
+    // surface: both become an error the caller can act on (go on headless).
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || {
+        let mut app = App::new();
+        app.add_plugins(
+            DefaultPlugins
+                .set(WindowPlugin {
+                    primary_window: Some(Window {
+                        title: opts.title.clone(),
+                        resolution: WindowResolution::new(opts.size.0, opts.size.1),
+                        ..default()
+                    }),
+                    ..default()
+                })
+                .set(bevy::log::LogPlugin { filter: "warn,wgpu=error,naga=error".into(), ..default() }),
+        )
+        .add_plugins(EguiPlugin::default())
+        .insert_resource(WinitSettings {
+            focused_mode: UpdateMode::reactive(frame_time),
+            unfocused_mode: UpdateMode::reactive(frame_time),
+        })
+        .insert_resource(ClearColor(Color::srgb(0.09, 0.10, 0.12)))
+        .insert_resource(layout)
+        .add_systems(Startup, spawn_cameras)
+        .add_systems(
+            EguiPrimaryContextPass,
+            (style.before(gui::draw).before(hud::draw), fit_viewport.after(gui::draw).after(hud::draw)),
+        );
+        if let Some(sim) = opts.sim {
+            scene::install(&mut app, sim);
+            cameras::install(&mut app);
+            hud::install(&mut app);
+        }
+        if let Some(monitor) = opts.monitor.clone() {
+            gui::install(&mut app, monitor);
+        }
+        if let Some(path) = opts.screenshot {
+            capture::install(&mut app, path, opts.screenshot_after_s);
+        }
+        if let Some(s) = opts.close_after_s {
+            app.insert_resource(CloseAfter(s as f32)).add_systems(Last, close_after);
+        }
+        app.add_systems(Last, move || {
+            counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        });
+        app.run()
+    }));
     let (n, s) = (frames.load(std::sync::atomic::Ordering::Relaxed), opened.elapsed().as_secs_f64());
-    eprintln!("window: {n} frames in {s:.1} s ({:.1} FPS)", n as f64 / s.max(1e-9));
+    if n > 0 {
+        eprintln!("window: {n} frames in {s:.1} s ({:.1} FPS)", n as f64 / s.max(1e-9));
+    }
     match outcome {
         Ok(AppExit::Success) => Ok(()),
         Ok(AppExit::Error(code)) => Err(ViewError::Failed(format!("exit code {code}"))),

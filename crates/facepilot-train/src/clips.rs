@@ -24,6 +24,8 @@ pub struct Clip {
     pub condition: Option<String>,
     /// The gesture's apex frame, from `clips.jsonl`.
     pub apex: Option<f32>,
+    /// Frames where the gesture is under way (onset, end), from `clips.jsonl`.
+    pub active: Option<(f32, f32)>,
     /// Frames, each `size·size·3` interleaved RGB.
     pub frames: Vec<Vec<u8>>,
 }
@@ -53,6 +55,7 @@ pub struct Sampling {
 /// What the renderer recorded about a clip.
 struct Meta {
     apex: Option<f32>,
+    active: Option<(f32, f32)>,
     condition: Option<String>,
 }
 
@@ -68,8 +71,12 @@ fn read_meta(root: &Path) -> HashMap<String, Meta> {
                 (Some(o), Some(r), Some(h)) => Some(o + r + h / 2.0),
                 _ => None,
             };
+            let active = match (f("onset"), f("rise"), f("hold"), f("fall")) {
+                (Some(o), Some(r), Some(h), Some(fl)) => Some((o, o + r + h + fl)),
+                _ => None,
+            };
             let condition = v.get("condition").and_then(|c| c.as_str()).map(str::to_string);
-            Some((id, Meta { apex, condition }))
+            Some((id, Meta { apex, active, condition }))
         })
         .collect()
 }
@@ -115,6 +122,7 @@ impl ClipSet {
                     subject: c.subject.clone(),
                     condition: m.and_then(|m| m.condition.clone()),
                     apex: m.and_then(|m| m.apex),
+                    active: m.and_then(|m| m.active),
                     frames,
                 })
             })
@@ -174,6 +182,17 @@ impl Sampling {
         lo + rng.below(hi - lo + 1)
     }
 
+    /// A random window that misses the gesture altogether (a frame of margin each side), if the
+    /// clip is long enough to have one: what the stream sees before a gesture starts and after
+    /// it ends, which is `neutral`.
+    pub fn idle_start(&self, clip: &Clip, rng: &mut Rng) -> Option<usize> {
+        let (on, end) = clip.active?;
+        let last = clip.frames.len().checked_sub(self.span())?;
+        let span = self.span() as f32;
+        let free: Vec<usize> = (0..=last).filter(|&s| s as f32 + span + 1.0 <= on || s as f32 >= end + 1.0).collect();
+        (!free.is_empty()).then(|| free[rng.below(free.len())])
+    }
+
     /// Writes the window starting at `start` as normalised `[T, 3, S, S]` values into `out`.
     pub fn fill(&self, clip: &Clip, size: usize, start: usize, out: &mut [f32]) {
         let per = 3 * size * size;
@@ -189,7 +208,15 @@ mod tests {
     use super::*;
 
     fn clip(len: usize, apex: Option<f32>) -> Clip {
-        Clip { label: 0, clip_id: "c".into(), subject: None, condition: None, apex, frames: vec![vec![0; 3]; len] }
+        Clip {
+            label: 0,
+            clip_id: "c".into(),
+            subject: None,
+            condition: None,
+            apex,
+            active: None,
+            frames: vec![vec![0; 3]; len],
+        }
     }
 
     #[test]
@@ -210,5 +237,21 @@ mod tests {
         }
         assert_eq!(s.eval_start(&clip(16, None)), 0);
         assert_eq!(s.eval_start(&clip(21, None)), 3);
+    }
+
+    #[test]
+    fn idle_windows_miss_the_gesture_or_do_not_exist() {
+        let s = Sampling { frames: 8, stride: 2 }; // a window spans 15 frames
+        let mut rng = Rng::new(5);
+        let mut c = clip(32, Some(20.0));
+        c.active = Some((17.0, 24.0));
+        for _ in 0..50 {
+            let start = s.idle_start(&c, &mut rng).expect("room before the onset");
+            assert!(start as f32 + 15.0 + 1.0 <= 17.0, "window at {start} overlaps the gesture");
+        }
+        c.active = Some((2.0, 30.0)); // the gesture fills the clip
+        assert_eq!(s.idle_start(&c, &mut rng), None);
+        c.active = None; // no timing recorded
+        assert_eq!(s.idle_start(&c, &mut rng), None);
     }
 }

@@ -69,6 +69,7 @@ mod tests {
                 subject: Some(format!("s{}", i / 6)),
                 condition: None,
                 apex: None,
+                active: None,
                 frames: vec![],
             })
             .collect();

@@ -184,6 +184,7 @@ mod tests {
             subject: Some(subject.into()),
             condition: Some("dim".into()),
             apex: None,
+            active: None,
             frames: vec![],
         };
         let set = ClipSet {

@@ -44,6 +44,9 @@ pub struct TrainOptions {
     /// Epochs of frame pre-training before the clip epochs (fresh starts only).
     #[serde(default)]
     pub pretrain_epochs: usize,
+    /// Share of a gesture clip's training windows taken where the gesture is not under way
+    /// (before its onset or after its end) and labelled `neutral`, when the clip has room.
+    pub idle_windows: f32,
 }
 
 impl Default for TrainOptions {
@@ -57,6 +60,7 @@ impl Default for TrainOptions {
             augment: true,
             steps_per_epoch: 0,
             pretrain_epochs: 0,
+            idle_windows: 0.0,
         }
     }
 }
@@ -172,8 +176,10 @@ pub fn fill_batch(
     augment: bool,
     rng_seed: u64,
     train: bool,
+    idle_windows: f32,
 ) -> (Vec<f32>, Vec<i64>) {
     let s = set.size;
+    let neutral = set.classes.iter().position(|c| c == "neutral");
     let per = sampling.frames * 3 * s * s;
     let mut x = vec![0f32; idx.len() * per];
     let labels: Vec<i64> = x
@@ -183,9 +189,19 @@ pub fn fill_batch(
         .map(|(k, (dst, &i))| {
             let clip = &set.clips[i];
             let mut rng = Rng::derive(rng_seed, i as u64, k as u64);
-            let start = if train { sampling.train_start(clip, &mut rng) } else { sampling.eval_start(clip) };
+            let idle = match neutral {
+                Some(n) if train && clip.label != n && idle_windows > 0.0 && rng.chance(idle_windows) => {
+                    sampling.idle_start(clip, &mut rng).map(|start| (start, n))
+                }
+                _ => None,
+            };
+            let (start, label) = match idle {
+                Some(w) => w,
+                None if train => (sampling.train_start(clip, &mut rng), clip.label),
+                None => (sampling.eval_start(clip), clip.label),
+            };
             sampling.fill(clip, s, start, dst);
-            let label = if augment { Augment::random(&mut rng).apply(dst, s, clip.label) } else { clip.label };
+            let label = if augment { Augment::random(&mut rng).apply(dst, s, label) } else { label };
             label as i64
         })
         .collect();
@@ -231,7 +247,7 @@ pub fn predict_windows(net: &FastGba, set: &ClipSet, sampling: Sampling, idx: &[
     let s = set.size;
     let mut out = Vec::new();
     for chunk in idx.chunks(batch.max(1)) {
-        let (x, _) = fill_batch(set, sampling, chunk, false, 0, false);
+        let (x, _) = fill_batch(set, sampling, chunk, false, 0, false, 0.0);
         let t = Tensor::from_data(TensorData::new(x, [chunk.len(), sampling.frames, 3, s, s]), &device);
         out.extend(values(net.forward(t)));
     }
@@ -418,8 +434,15 @@ pub fn train_run(
         let (mut loss_sum, mut correct, mut seen) = (0.0, 0usize, 0usize);
         for step in 0..steps {
             let idx: Vec<usize> = (0..opts.batch).map(|j| order[(step * opts.batch + j) % order.len()]).collect();
-            let (x, y) =
-                fill_batch(set, sampling, &idx, opts.augment, opts.seed ^ ((epoch as u64) << 32 | step as u64), true);
+            let (x, y) = fill_batch(
+                set,
+                sampling,
+                &idx,
+                opts.augment,
+                opts.seed ^ ((epoch as u64) << 32 | step as u64),
+                true,
+                opts.idle_windows,
+            );
             let b = idx.len();
             let x = Tensor::<5>::from_data(TensorData::new(x, [b, sampling.frames, 3, s, s]), &device);
             let logits = model.forward(x);

@@ -86,6 +86,10 @@ pub struct TrainArgs {
     /// Epochs of frame pre-training (single apex frames) before the clip epochs; 0 = none.
     #[arg(long, default_value_t = 30)]
     pretrain_epochs: usize,
+    /// Share of gesture clips' training windows taken before the onset or after the end and
+    /// labelled neutral (clips longer than a window, e.g. `gen --frames 32`).
+    #[arg(long, default_value_t = 0.0)]
+    idle_windows: f32,
     #[command(flatten)]
     common: Common,
 }
@@ -200,6 +204,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         augment: !a.no_augment,
         steps_per_epoch: a.steps_per_epoch,
         pretrain_epochs: if a.resume { 0 } else { a.pretrain_epochs },
+        idle_windows: a.idle_windows,
     };
     let kind = match a.split {
         Split::Subject => SplitKind::Subject,

@@ -46,6 +46,7 @@ pub struct TrainOptions {
     pub pretrain_epochs: usize,
     /// Share of a gesture clip's training windows taken where the gesture is not under way
     /// (before its onset or after its end) and labelled `neutral`, when the clip has room.
+    #[serde(default)] // runs saved before the option existed
     pub idle_windows: f32,
 }
 

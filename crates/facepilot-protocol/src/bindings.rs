@@ -69,11 +69,13 @@ pub struct EventSettings {
     pub cooldown_ms: u64,
     /// No face for this long → `STOP` (DESIGN: 300 ms).
     pub face_lost_ms: u64,
+    /// How long a gesture named in `[supersede]` waits for the gesture that supersedes it, ms.
+    pub confirm_ms: u64,
 }
 
 impl Default for EventSettings {
     fn default() -> Self {
-        Self { threshold: 0.7, votes: 3, window: 5, cooldown_ms: 400, face_lost_ms: 300 }
+        Self { threshold: 0.7, votes: 3, window: 5, cooldown_ms: 400, face_lost_ms: 300, confirm_ms: 400 }
     }
 }
 
@@ -99,6 +101,15 @@ pub struct Profile {
     /// Per-gesture triggers (default tap).
     #[serde(default)]
     pub triggers: BTreeMap<String, Trigger>,
+    /// Gesture → the gesture whose start looks like it (a wink starts as a one-eye blink): the
+    /// first waits `events.confirm_ms` and is dropped if the second fires meanwhile (or fired
+    /// within that long before: the end of a wink looks like a blink too).
+    #[serde(default = "default_supersede")]
+    pub supersede: BTreeMap<String, String>,
+}
+
+fn default_supersede() -> BTreeMap<String, String> {
+    BTreeMap::from([("blink_left".to_string(), "wink".to_string())])
 }
 
 fn default_name() -> String {
@@ -147,6 +158,7 @@ impl Default for Profile {
             events: EventSettings::default(),
             thresholds: BTreeMap::new(),
             triggers: BTreeMap::from([("smile".to_string(), Trigger::Tap), ("frown".to_string(), Trigger::Tap)]),
+            supersede: default_supersede(),
         }
     }
 }
@@ -185,6 +197,7 @@ impl Profile {
             ("bindings", self.bindings.keys().collect::<Vec<_>>()),
             ("thresholds", self.thresholds.keys().collect()),
             ("triggers", self.triggers.keys().collect()),
+            ("supersede", self.supersede.iter().flat_map(|(a, b)| [a, b]).collect()),
         ] {
             if let Some(g) = keys.into_iter().find(|g| !known(g)) {
                 return Err(format!("[{table}] names unknown gesture `{g}` (classes: {names})"));

@@ -52,6 +52,11 @@ pub struct EventEngine {
     active: Option<usize>,
     last_fired: BTreeMap<usize, u64>,
     face_lost: bool,
+    /// Per class, the class whose start looks like it (profile `[supersede]`).
+    superseded_by: Vec<Option<usize>>,
+    confirm_us: u64,
+    /// A gesture waiting for its confirmation: the event and when it is due.
+    pending: Option<(usize, Event, u64)>,
 }
 
 impl EventEngine {
@@ -72,6 +77,12 @@ impl EventEngine {
             active: None,
             last_fired: BTreeMap::new(),
             face_lost: false,
+            superseded_by: classes
+                .iter()
+                .map(|c| profile.supersede.get(c).and_then(|s| classes.iter().position(|k| k == s)))
+                .collect(),
+            confirm_us: e.confirm_ms * 1000,
+            pending: None,
         }
     }
 
@@ -82,6 +93,17 @@ impl EventEngine {
 
     /// Takes one frame's probabilities.
     pub fn on_probabilities(&mut self, probs: &[f32], captured_at_us: u64, frame: u64) -> Vec<Event> {
+        let mut out = Vec::new();
+        // A gesture that waited long enough for the one that supersedes it: decided now, on
+        // this frame (so its latency counts the wait).
+        if let Some((_, ev, due)) = &self.pending
+            && captured_at_us >= *due
+        {
+            if let Event::Gesture { gesture, command, probability, .. } = ev.clone() {
+                out.push(Event::Gesture { gesture, command, probability, captured_at_us, frame });
+            }
+            self.pending = None;
+        }
         let top = probs.iter().enumerate().fold(0, |b, (i, p)| if *p > probs[b] { i } else { b });
         let vote = (Some(top) != self.neutral && top < self.thresholds.len() && probs[top] >= self.thresholds[top])
             .then_some(top);
@@ -95,7 +117,6 @@ impl EventEngine {
         {
             self.active = None;
         }
-        let mut out = Vec::new();
         let Some(g) = vote else { return out };
         let count = self.history.iter().filter(|v| **v == Some(g)).count();
         if count < self.votes {
@@ -109,13 +130,28 @@ impl EventEngine {
         self.active = Some(g);
         if fire {
             self.last_fired.insert(g, captured_at_us);
-            out.push(Event::Gesture {
+            let ev = Event::Gesture {
                 gesture: self.classes[g].clone(),
                 command: self.commands[g],
                 probability: probs[g],
                 captured_at_us,
                 frame,
-            });
+            };
+            if let Some((p, _, _)) = &self.pending
+                && self.superseded_by[*p] == Some(g)
+            {
+                self.pending = None; // it was the start of this one
+            }
+            match self.superseded_by[g] {
+                Some(s) => {
+                    let recent =
+                        self.last_fired.get(&s).is_some_and(|&t| captured_at_us.saturating_sub(t) < self.confirm_us);
+                    if !recent {
+                        self.pending = Some((g, ev, captured_at_us + self.confirm_us));
+                    }
+                }
+                None => out.push(ev),
+            }
         }
         out
     }
@@ -128,6 +164,7 @@ impl EventEngine {
                 self.face_lost = true;
                 self.history.clear();
                 self.active = None;
+                self.pending = None;
                 Some(Event::FaceLost { captured_at_us })
             }
             (false, true) => {
@@ -238,5 +275,32 @@ mod tests {
         // Never seen at all counts as lost.
         let mut e = EventEngine::new(&Profile::default(), &classes());
         assert!(matches!(e.on_face(None, 1), Some(Event::FaceLost { .. })));
+    }
+
+    #[test]
+    fn a_blink_that_turns_into_a_wink_gives_the_wink_alone() {
+        let (blink, wink) = (4, 9); // blink_left, wink (DESIGN §2 order)
+        let mut e = EventEngine::new(&Profile::default(), &classes());
+        // A wink: its first frames look like a left blink, then the wink, then the blink again
+        // as the eye opens.
+        let mut s = vec![(0, 0.9); 5];
+        s.extend([(blink, 0.95); 4]);
+        s.extend([(wink, 0.9); 6]);
+        s.extend([(blink, 0.9); 4]);
+        s.extend([(0, 0.9); 20]);
+        let fired = run(&mut e, &s);
+        assert_eq!(fired.iter().map(|f| f.1.as_str()).collect::<Vec<_>>(), ["wink"], "{fired:?}");
+        // A real left blink still fires, once its confirmation time (400 ms) has passed, on the
+        // frame that decided it.
+        let mut e = EventEngine::new(&Profile::default(), &classes());
+        let mut s = vec![(0, 0.9); 5];
+        s.extend([(blink, 0.95); 4]);
+        s.extend([(0, 0.9); 20]);
+        let fired = run(&mut e, &s);
+        assert_eq!(fired.len(), 1, "{fired:?}");
+        assert_eq!(fired[0].1, "blink_left");
+        // Voted at frame 7 (3 of 5, at 233 ms), due 400 ms later: the first frame at or after
+        // 633 ms is frame 20 at 30 FPS.
+        assert_eq!(fired[0].0, 20);
     }
 }

@@ -1,6 +1,7 @@
 //! From per-frame class probabilities to gesture events: a per-gesture probability threshold,
 //! N-of-M frame voting, tap (once per gesture) or hold (repeat while held) triggers, a
-//! cool-down, and the face-lost rule (no face for `face_lost_ms` → `STOP`). Every event
+//! cool-down, a confirmation wait for gestures whose start looks like another's (`[supersede]`),
+//! and the face-lost rule (no face for `face_lost_ms` → `STOP`). Every event
 //! carries its frame's capture time, so latency can be measured end to end.
 
 use std::collections::{BTreeMap, VecDeque};
@@ -55,8 +56,8 @@ pub struct EventEngine {
     /// Per class, the class whose start looks like it (profile `[supersede]`).
     superseded_by: Vec<Option<usize>>,
     confirm_us: u64,
-    /// A gesture waiting for its confirmation: the event and when it is due.
-    pending: Option<(usize, Event, u64)>,
+    /// A gesture waiting for its confirmation: class, probability, when it is due.
+    pending: Option<(usize, f32, u64)>,
 }
 
 impl EventEngine {
@@ -96,12 +97,10 @@ impl EventEngine {
         let mut out = Vec::new();
         // A gesture that waited long enough for the one that supersedes it: decided now, on
         // this frame (so its latency counts the wait).
-        if let Some((_, ev, due)) = &self.pending
-            && captured_at_us >= *due
+        if let Some((g, probability, due)) = self.pending
+            && captured_at_us >= due
         {
-            if let Event::Gesture { gesture, command, probability, .. } = ev.clone() {
-                out.push(Event::Gesture { gesture, command, probability, captured_at_us, frame });
-            }
+            out.push(self.gesture(g, probability, captured_at_us, frame));
             self.pending = None;
         }
         let top = probs.iter().enumerate().fold(0, |b, (i, p)| if *p > probs[b] { i } else { b });
@@ -130,15 +129,8 @@ impl EventEngine {
         self.active = Some(g);
         if fire {
             self.last_fired.insert(g, captured_at_us);
-            let ev = Event::Gesture {
-                gesture: self.classes[g].clone(),
-                command: self.commands[g],
-                probability: probs[g],
-                captured_at_us,
-                frame,
-            };
-            if let Some((p, _, _)) = &self.pending
-                && self.superseded_by[*p] == Some(g)
+            if let Some((p, _, _)) = self.pending
+                && self.superseded_by[p] == Some(g)
             {
                 self.pending = None; // it was the start of this one
             }
@@ -147,13 +139,23 @@ impl EventEngine {
                     let recent =
                         self.last_fired.get(&s).is_some_and(|&t| captured_at_us.saturating_sub(t) < self.confirm_us);
                     if !recent {
-                        self.pending = Some((g, ev, captured_at_us + self.confirm_us));
+                        self.pending = Some((g, probs[g], captured_at_us + self.confirm_us));
                     }
                 }
-                None => out.push(ev),
+                None => out.push(self.gesture(g, probs[g], captured_at_us, frame)),
             }
         }
         out
+    }
+
+    fn gesture(&self, g: usize, probability: f32, captured_at_us: u64, frame: u64) -> Event {
+        Event::Gesture {
+            gesture: self.classes[g].clone(),
+            command: self.commands[g],
+            probability,
+            captured_at_us,
+            frame,
+        }
     }
 
     /// Takes the face tracker's news for a frame: when the face was last seen.

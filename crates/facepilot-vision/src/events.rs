@@ -52,6 +52,8 @@ pub struct EventEngine {
     history: VecDeque<Option<usize>>,
     active: Option<usize>,
     last_fired: BTreeMap<usize, u64>,
+    /// Per class, the last frame time it had a vote (to know a superseder is still under way).
+    last_voted: Vec<Option<u64>>,
     face_lost: bool,
     /// Per class, the class whose start looks like it (profile `[supersede]`).
     superseded_by: Vec<Option<usize>>,
@@ -77,6 +79,7 @@ impl EventEngine {
             history: VecDeque::new(),
             active: None,
             last_fired: BTreeMap::new(),
+            last_voted: vec![None; classes.len()],
             face_lost: false,
             superseded_by: classes
                 .iter()
@@ -117,6 +120,7 @@ impl EventEngine {
             self.active = None;
         }
         let Some(g) = vote else { return out };
+        self.last_voted[g] = Some(captured_at_us);
         let count = self.history.iter().filter(|v| **v == Some(g)).count();
         if count < self.votes {
             return out;
@@ -136,8 +140,12 @@ impl EventEngine {
             }
             match self.superseded_by[g] {
                 Some(s) => {
-                    let recent =
-                        self.last_fired.get(&s).is_some_and(|&t| captured_at_us.saturating_sub(t) < self.confirm_us);
+                    // The superseder fired, or was still under way, within the confirmation
+                    // time: this is its tail (a wink's eye reopening looks like a left blink).
+                    let recent = [self.last_fired.get(&s).copied(), self.last_voted[s]]
+                        .into_iter()
+                        .flatten()
+                        .any(|t| captured_at_us.saturating_sub(t) < self.confirm_us);
                     if !recent {
                         self.pending = Some((g, probs[g], captured_at_us + self.confirm_us));
                     }
@@ -289,6 +297,15 @@ mod tests {
         s.extend([(blink, 0.95); 4]);
         s.extend([(wink, 0.9); 6]);
         s.extend([(blink, 0.9); 4]);
+        s.extend([(0, 0.9); 20]);
+        let fired = run(&mut e, &s);
+        assert_eq!(fired.iter().map(|f| f.1.as_str()).collect::<Vec<_>>(), ["wink"], "{fired:?}");
+        // A wink held for a second: its reopening comes long after the wink fired, but right
+        // after the wink was last seen, so it is still the wink's tail.
+        let mut e = EventEngine::new(&Profile::default(), &classes());
+        let mut s = vec![(0, 0.9); 5];
+        s.extend([(wink, 0.95); 30]);
+        s.extend([(blink, 0.95); 6]);
         s.extend([(0, 0.9); 20]);
         let fired = run(&mut e, &s);
         assert_eq!(fired.iter().map(|f| f.1.as_str()).collect::<Vec<_>>(), ["wink"], "{fired:?}");

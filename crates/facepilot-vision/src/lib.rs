@@ -4,7 +4,7 @@
 //! [`face`] (detector, tracker, crop), [`stream`] (the windowed recognizer over cached frame
 //! features), [`events`] (thresholds, voting, tap/hold, cool-down, face-lost), [`pipeline`]
 //! (one frame through all of it), [`monitor`] (the live state a window shows), [`pilot`] (the demo's synthetic user), [`score`] (a session against
-//! the ground truth).
+//! the ground truth), [`trace`] (per-frame probabilities as CSV, for tuning a profile).
 
 pub mod camera;
 pub mod events;
@@ -15,6 +15,7 @@ pub mod pipeline;
 pub mod score;
 pub mod source;
 pub mod stream;
+pub mod trace;
 
 pub use events::{Event, EventEngine};
 pub use monitor::Monitor;

@@ -85,6 +85,8 @@ pub struct Summary {
     pub executed_ratio: f64,
     /// Commands no gesture asked for (from neutral behaviour, a wrong class, a repeat).
     pub false_commands: usize,
+    /// The false commands by the gesture that fired them.
+    pub false_by_gesture: BTreeMap<String, usize>,
     /// Performed gestures that gave no command.
     pub missed: usize,
     /// Performed gestures that gave another gesture's command.
@@ -160,7 +162,13 @@ pub fn summarise(log: &SessionLog, performances: Option<&[Performance]>) -> Summ
         *confusion.entry(name.clone()).or_default().entry(gave.clone()).or_default() += 1;
         timeline.push((name, gave));
     }
-    let false_commands = if performances.is_some() { used.iter().filter(|u| !**u).count() } else { 0 };
+    let mut false_by_gesture: BTreeMap<String, usize> = BTreeMap::new();
+    if performances.is_some() {
+        for (s, _) in gesture_sent.iter().zip(&used).filter(|(_, u)| !**u) {
+            *false_by_gesture.entry(s.gesture.clone().unwrap_or_default()).or_default() += 1;
+        }
+    }
+    let false_commands = false_by_gesture.values().sum();
     let delays: Vec<f64> =
         log.sent.iter().map(|s| s.sent_at_us.saturating_sub(s.captured_at_us) as f64 / 1e3).collect();
     let rtts: Vec<f64> = log.acks.values().map(|a| a.round_trip_us as f64 / 1e3).collect();
@@ -170,6 +178,7 @@ pub fn summarise(log: &SessionLog, performances: Option<&[Performance]>) -> Summ
         gestures_performed: perf.len(),
         executed_ratio: if perf.is_empty() { 0.0 } else { executed as f64 / perf.len() as f64 },
         false_commands,
+        false_by_gesture,
         missed,
         wrong,
         refused: log.acks.values().filter(|a| a.refused).count(),
@@ -205,6 +214,10 @@ impl Summary {
             self.false_commands,
             self.face_lost_stops
         ));
+        if !self.false_by_gesture.is_empty() {
+            let cells: Vec<String> = self.false_by_gesture.iter().map(|(g, n)| format!("{g} ×{n}")).collect();
+            s.push_str(&format!("false commands by gesture: {}\n", cells.join(", ")));
+        }
         s.push_str(&format!(
             "{} frames at {:.1} FPS; recognizer {} per frame, {:.0}% of one core\n",
             self.frames,
@@ -261,6 +274,7 @@ mod tests {
         assert_eq!(s.gestures_performed, 2);
         assert_eq!((s.executed_ratio, s.missed, s.wrong, s.false_commands), (0.5, 0, 1, 1));
         assert_eq!(s.confusion["blink_left"]["blink_right"], 1);
+        assert_eq!(s.false_by_gesture, BTreeMap::from([("frown".to_string(), 1)]));
         // Apex of the smile is frame 36: executed exactly then.
         assert_eq!(s.apex_to_executed_ms.unwrap().p50, 0.0);
         assert_eq!(s.detection_delay_ms.unwrap().p50, 2.0);

@@ -39,6 +39,13 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    // `facepilot … | head` closes our stdout early: end quietly, as other command-line tools
+    // do, instead of panicking on the next print.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE, before any other thread exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(a) => cmd::info::run(a),

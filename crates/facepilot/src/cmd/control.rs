@@ -37,6 +37,9 @@ pub struct ControlArgs {
     /// Record the frames to this file (play back with --source replay:FILE).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Write every frame's class probabilities and events here (CSV), to tune a profile.
+    #[arg(long)]
+    trace: Option<PathBuf>,
     /// Stop after this many seconds.
     #[arg(long)]
     duration: Option<f64>,
@@ -219,6 +222,7 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
         duration_s: a.duration,
         print: true,
         record: a.record.as_deref(),
+        trace: a.trace.as_deref(),
         pilot: None,
         monitor: monitor.clone(),
     };

@@ -74,6 +74,9 @@ pub struct DemoArgs {
     /// Record the frames (replay:FILE plays them back).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Write every frame's class probabilities and events here (CSV), to tune a profile.
+    #[arg(long)]
+    trace: Option<PathBuf>,
     /// No per-event log.
     #[arg(long)]
     no_log: bool,
@@ -151,6 +154,7 @@ fn drive(a: DemoArgs, addr: &str, rt: &tokio::runtime::Handle, gui: Option<super
         duration_s: Some(seconds),
         print: !quiet && !a.no_log,
         record: a.record.as_deref(),
+        trace: a.trace.as_deref(),
         pilot,
         monitor: monitor.clone(),
     };

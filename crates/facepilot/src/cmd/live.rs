@@ -14,6 +14,7 @@ use facepilot_vision::monitor::{CommandStatus, LiveFrame, LogEntry};
 use facepilot_vision::pilot::{Phase, Pilot};
 use facepilot_vision::score::{Acked, Sent, SessionLog};
 use facepilot_vision::source::Recorder;
+use facepilot_vision::trace::Trace;
 use facepilot_vision::{Event, FrameSource, Monitor, Pipeline};
 
 /// How the loop runs.
@@ -24,6 +25,8 @@ pub struct LoopOptions<'a> {
     pub print: bool,
     /// Record the frames here.
     pub record: Option<&'a Path>,
+    /// Write the per-frame probabilities here (CSV).
+    pub trace: Option<&'a Path>,
     /// Steer the synthetic actor from the robot's state.
     pub pilot: Option<Pilot>,
     /// Publish the live state here, for a window (which may also ask the loop to stop).
@@ -64,6 +67,8 @@ pub fn run_loop(
 ) -> Result<(SessionLog, Option<RobotState>)> {
     let mut log = SessionLog::default();
     let mut recorder = opts.record.map(Recorder::create).transpose().context("opening the recording")?;
+    let mut trace =
+        opts.trace.map(|p| Trace::create(p, pipeline.classes())).transpose().context("opening the trace")?;
     let mut pilot = opts.pilot;
     let mut state: Option<RobotState> = None;
     let mut pending: Option<u64> = None; // the pilot's last command, until acked
@@ -92,6 +97,9 @@ pub fn run_loop(
         log.frame_times.push(frame.captured_at_us);
         let out = pipeline.process(&frame);
         log.processing_us.push(out.processing_us);
+        if let Some(t) = trace.as_mut() {
+            t.write(&frame, &out)?;
+        }
         if let Some(m) = &opts.monitor {
             let mut s = m.lock();
             let live =
@@ -252,6 +260,9 @@ pub fn run_loop(
     }
     if let Some(r) = recorder {
         r.finish()?;
+    }
+    if let Some(t) = trace.as_mut() {
+        t.flush()?;
     }
     log.wall_s = t0.elapsed().as_secs_f64();
     if let Some(c) = state.as_ref().and_then(|s| s.course.as_ref()) {

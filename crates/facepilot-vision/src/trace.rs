@@ -1,0 +1,101 @@
+//! A per-frame trace of the recognizer, as CSV, for tuning a bindings profile by eye or by
+//! script: when the face was there, what the actor was doing (synthetic sources), every class's
+//! probability and the events the frame caused.
+
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::events::Event;
+use crate::pipeline::FrameOutput;
+use crate::source::{Frame, SourceError};
+
+/// Writes `frame,t_ms,performing,face,top,<class…>,event` rows.
+pub struct Trace {
+    out: BufWriter<std::fs::File>,
+    path: PathBuf,
+    first_us: Option<u64>,
+    classes: Vec<String>,
+}
+
+impl Trace {
+    /// Creates `path` with a header for `classes` (logit order).
+    pub fn create(path: &Path, classes: &[String]) -> Result<Self, SourceError> {
+        let err = |e: std::io::Error| SourceError::Io { path: path.to_path_buf(), message: e.to_string() };
+        let mut out = BufWriter::new(std::fs::File::create(path).map_err(err)?);
+        writeln!(out, "frame,t_ms,performing,face,top,{},event", classes.join(",")).map_err(err)?;
+        Ok(Self { out, path: path.to_path_buf(), first_us: None, classes: classes.to_vec() })
+    }
+
+    /// Appends one frame; `performing` is the index of the synthetic actor's gesture under way.
+    pub fn write(&mut self, frame: &Frame, out: &FrameOutput) -> Result<(), SourceError> {
+        let first = *self.first_us.get_or_insert(frame.captured_at_us);
+        let t_ms = frame.captured_at_us.saturating_sub(first) as f64 / 1e3;
+        let performing = frame.truth.as_ref().and_then(|t| t.performing).map(|i| i.to_string()).unwrap_or_default();
+        let (top, probs) = match &out.probabilities {
+            Some(p) => {
+                let top = p.iter().enumerate().fold(0, |b, (i, v)| if *v > p[b] { i } else { b });
+                let name = self.classes.get(top).cloned().unwrap_or_default();
+                (name, p.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(","))
+            }
+            // The window is not full yet: empty cells.
+            None => (String::new(), vec![""; self.classes.len()].join(",")),
+        };
+        let events: Vec<String> = out
+            .events
+            .iter()
+            .map(|e| match e {
+                Event::Gesture { gesture, .. } => gesture.clone(),
+                Event::FaceLost { .. } => "FACE_LOST".into(),
+                Event::FaceBack { .. } => "FACE_BACK".into(),
+            })
+            .collect();
+        let err = |e: std::io::Error| SourceError::Io { path: self.path.clone(), message: e.to_string() };
+        writeln!(
+            self.out,
+            "{},{t_ms:.1},{performing},{},{top},{probs},{}",
+            frame.index,
+            u8::from(out.face.is_some()),
+            events.join(" ")
+        )
+        .map_err(err)
+    }
+
+    /// Writes what is buffered.
+    pub fn flush(&mut self) -> Result<(), SourceError> {
+        self.out.flush().map_err(|e| SourceError::Io { path: self.path.clone(), message: e.to_string() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_have_one_cell_per_header_column() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.csv");
+        let classes = vec!["neutral".to_string(), "smile".to_string()];
+        let mut t = Trace::create(&path, &classes).unwrap();
+        let frame = Frame { rgb: vec![], width: 0, height: 0, index: 0, captured_at_us: 1_000, truth: None };
+        let mut out = FrameOutput {
+            index: 0,
+            captured_at_us: 1_000,
+            face: None,
+            detection: None,
+            probabilities: None,
+            events: vec![],
+            crop: None,
+            processing_us: 0,
+        };
+        t.write(&frame, &out).unwrap();
+        out.probabilities = Some(vec![0.25, 0.75]);
+        out.events = vec![Event::FaceLost { captured_at_us: 1_000 }];
+        t.write(&Frame { index: 1, captured_at_us: 34_333, ..frame }, &out).unwrap();
+        t.flush().unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let rows: Vec<Vec<&str>> = text.lines().map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows[0], ["frame", "t_ms", "performing", "face", "top", "neutral", "smile", "event"]);
+        assert!(rows.iter().all(|r| r.len() == rows[0].len()), "{text}");
+        assert_eq!(rows[2], ["1", "33.3", "", "0", "smile", "0.2500", "0.7500", "FACE_LOST"]);
+    }
+}

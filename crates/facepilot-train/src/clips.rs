@@ -139,6 +139,21 @@ impl ClipSet {
         Ok(Self { classes: ds.classes, size, clips: out, skipped })
     }
 
+    /// Adds the clips of `other` (another folder loaded with the same classes and size).
+    /// Subject ids keep their meaning across folders: `gen` draws a face from its id alone, so
+    /// the same id is the same person, and subject splits keep it on one side.
+    pub fn extend(&mut self, other: ClipSet) -> Result<()> {
+        if other.classes != self.classes || other.size != self.size {
+            return Err(TrainError::Data(format!(
+                "the data folders disagree: classes {:?} at {}² against {:?} at {}²",
+                self.classes, self.size, other.classes, other.size
+            )));
+        }
+        self.clips.extend(other.clips);
+        self.skipped.extend(other.skipped);
+        Ok(())
+    }
+
     /// Labels, in clip order.
     pub fn labels(&self) -> Vec<usize> {
         self.clips.iter().map(|c| c.label).collect()
@@ -237,6 +252,23 @@ mod tests {
         }
         assert_eq!(s.eval_start(&clip(16, None)), 0);
         assert_eq!(s.eval_start(&clip(21, None)), 3);
+    }
+
+    #[test]
+    fn sets_extend_only_with_the_same_classes_and_size() {
+        let set = |classes: &[&str], size, n| ClipSet {
+            classes: classes.iter().map(|c| c.to_string()).collect(),
+            size,
+            clips: vec![clip(16, None); n],
+            skipped: vec![],
+        };
+        let mut a = set(&["neutral", "smile"], 80, 3);
+        a.extend(set(&["neutral", "smile"], 80, 2)).unwrap();
+        assert_eq!(a.clips.len(), 5);
+        let e = a.extend(set(&["neutral", "frown"], 80, 2)).unwrap_err().to_string();
+        assert!(e.contains("disagree") && e.contains("frown"), "{e}");
+        assert!(a.extend(set(&["neutral", "smile"], 112, 1)).is_err());
+        assert_eq!(a.clips.len(), 5, "a refused folder adds nothing");
     }
 
     #[test]

@@ -26,9 +26,10 @@ pub enum Split {
 /// Arguments of `facepilot train`.
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// The data: ROOT/<class>/<clip>/<frame>.png (+ subjects.csv), e.g. from `facepilot gen`.
-    #[arg(long)]
-    data: PathBuf,
+    /// The data: ROOT/<class>/<clip>/<frame>.png (+ subjects.csv), e.g. from `facepilot gen`;
+    /// repeat it to train on several folders as one set.
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
     /// The run folder: best/last checkpoints, config.json, metrics.csv (fold_<k>/ for --folds).
     #[arg(long)]
     out: PathBuf,
@@ -179,7 +180,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
         bail!("--frames and --stride must be at least 1");
     }
     let sampling = Sampling { frames: a.frames, stride: a.stride };
-    let set = load(&a.data, a.classes.as_deref(), a.size, sampling.span(), quiet)?;
+    let mut set = load(&a.data[0], a.classes.as_deref(), a.size, sampling.span(), quiet)?;
+    for more in &a.data[1..] {
+        let classes = set.classes.clone();
+        set.extend(load(more, Some(&classes), a.size, sampling.span(), quiet)?)
+            .with_context(|| format!("adding {}", more.display()))?;
+    }
     let val_set = match &a.val_data {
         Some(p) => {
             let v = load(p, Some(&set.classes), a.size, sampling.span(), quiet)?;

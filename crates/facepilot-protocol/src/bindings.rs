@@ -5,7 +5,7 @@
 //! name = "default"
 //! classes = ["neutral", "smile", …]      # optional: the recognizer's classes, in logit order
 //!
-//! [bindings]                              # gesture = command (several gestures may share one)
+//! [bindings]                              # gesture = command (several may share one); absent: DESIGN §2's
 //! smile = "FWD"
 //!
 //! [events]
@@ -89,8 +89,9 @@ pub struct Profile {
     /// The recognizer's classes in logit order; DESIGN §2's when absent.
     #[serde(default = "default_classes")]
     pub classes: Vec<String>,
-    /// Gesture → command.
-    #[serde(default)]
+    /// Gesture → command; DESIGN §2's (for the gestures in `classes`) when the table is absent,
+    /// so a profile that only sets thresholds still drives the robot. An empty table binds none.
+    #[serde(default = "default_bindings")]
     pub bindings: BTreeMap<String, Command>,
     /// Event settings.
     #[serde(default)]
@@ -110,6 +111,10 @@ pub struct Profile {
 
 fn default_supersede() -> BTreeMap<String, String> {
     BTreeMap::from([("blink_left".to_string(), "wink".to_string())])
+}
+
+fn default_bindings() -> BTreeMap<String, Command> {
+    DEFAULT_BINDINGS.iter().filter_map(|(g, c)| c.map(|c| (g.to_string(), c))).collect()
 }
 
 fn default_name() -> String {
@@ -154,7 +159,7 @@ impl Default for Profile {
         Self {
             name: default_name(),
             classes: default_classes(),
-            bindings: DEFAULT_BINDINGS.iter().filter_map(|(g, c)| c.map(|c| (g.to_string(), c))).collect(),
+            bindings: default_bindings(),
             events: EventSettings::default(),
             thresholds: BTreeMap::new(),
             triggers: BTreeMap::from([("smile".to_string(), Trigger::Tap), ("frown".to_string(), Trigger::Tap)]),
@@ -173,13 +178,22 @@ impl Profile {
 
     /// Parses and checks TOML text (`origin` names it in errors).
     pub fn parse(text: &str, origin: &str) -> Result<Self, ProfileError> {
-        let profile: Profile = toml::from_str(text).map_err(|e| ProfileError::Parse {
+        let mut profile: Profile = toml::from_str(text).map_err(|e| ProfileError::Parse {
             path: origin.to_string(),
             message: e.to_string().replace(
                 "unknown variant",
                 "unknown command (or value); expected one of FWD BWD IS LT RT ARM DIS PCK DRP RC STOP:",
             ),
         })?;
+        // The defaults of absent tables cover only the gestures this profile has.
+        let has = |key| toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key(key));
+        let classes = profile.classes.clone();
+        if !has("bindings") {
+            profile.bindings.retain(|g, _| classes.contains(g));
+        }
+        if !has("supersede") {
+            profile.supersede.retain(|a, b| classes.contains(a) && classes.contains(b));
+        }
         profile.check().map_err(|message| ProfileError::Invalid { path: origin.to_string(), message })?;
         Ok(profile)
     }
@@ -249,6 +263,18 @@ mod tests {
         assert_eq!(p.command("neutral"), None);
         let again = Profile::parse(&p.to_toml(), "x").unwrap();
         assert_eq!(again, p);
+    }
+
+    #[test]
+    fn a_profile_without_bindings_keeps_the_default_ones() {
+        let p = Profile::parse("[thresholds]\nsmile = 0.6\n", "x").unwrap();
+        assert_eq!(p.command("smile"), Some(Command::Forward));
+        assert_eq!(p.bindings, Profile::default().bindings);
+        assert_eq!(p.threshold("smile"), 0.6);
+        // … for the gestures the profile has; an empty table binds nothing.
+        let p = Profile::parse("classes = [\"neutral\", \"smile\", \"nod\"]\n", "x").unwrap();
+        assert_eq!(p.bindings.len(), 1);
+        assert!(Profile::parse("[bindings]\n", "x").unwrap().bindings.is_empty());
     }
 
     #[test]

@@ -63,6 +63,7 @@ fn the_shipped_model_meets_the_targets_on_unseen_subjects() {
 fn a_headless_demo_gives_the_scripted_commands() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("demo.json");
+    let trace = dir.path().join("trace.csv");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/ci.script");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_facepilot"))
         .args(["demo", "--headless", "--fast", "--quiet", "--subject", "90002", "--script"])
@@ -71,6 +72,8 @@ fn a_headless_demo_gives_the_scripted_commands() {
         .arg(model_dir())
         .arg("--json")
         .arg(&json)
+        .arg("--trace")
+        .arg(&trace)
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -83,4 +86,11 @@ fn a_headless_demo_gives_the_scripted_commands() {
     for key in ["fps", "detection_delay_ms", "round_trip_ms", "apex_to_executed_ms", "course_time_s"] {
         assert!(v.get(key).is_some(), "summary lacks {key}");
     }
+    // The trace: a row per frame, and each fired gesture on its frame.
+    let csv = std::fs::read_to_string(&trace).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len() as u64, v["frames"].as_u64().unwrap());
+    let fired = rows.iter().filter(|r| !r.ends_with(',')).count() as f64;
+    let executed = v["executed_ratio"].as_f64().unwrap() * 20.0;
+    assert!(fired >= executed, "{fired} events in the trace, {executed} executed");
 }

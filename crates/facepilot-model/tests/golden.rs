@@ -13,11 +13,19 @@ use facepilot_model::{GbaConfig, NpyArray};
 
 const TOL: f32 = 1e-4;
 
+/// This crate's folder, read when the test runs: cargo sets it then too, and a build cache shared
+/// by two clones may hold a test binary compiled in the other one.
+fn manifest_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")))
+}
+
 /// `shared/golden`, beside the repository (or `$FACEPILOT_SHARED/golden`).
 fn golden(name: &str) -> PathBuf {
     let shared = std::env::var_os("FACEPILOT_SHARED")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared"));
+        .unwrap_or_else(|| manifest_dir().join("../../../shared"));
     let p = shared.join("golden").join(name);
     assert!(p.is_file(), "golden file {} is missing: these tests need ../shared/golden", p.display());
     p

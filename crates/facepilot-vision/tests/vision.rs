@@ -14,8 +14,12 @@ use facepilot_vision::{Pace, SourceError, SourceOptions};
 #[test]
 fn the_detector_finds_the_faces_in_a_real_photograph() {
     // rustface's own test photo (a group of people), shipped with the crate.
-    let img =
-        image::open(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/seetaface_test.png")).unwrap().to_rgb8();
+    let img = image::open(
+        Path::new(&std::env::var_os("CARGO_MANIFEST_DIR").unwrap_or(env!("CARGO_MANIFEST_DIR").into()))
+            .join("tests/data/seetaface_test.png"),
+    )
+    .unwrap()
+    .to_rgb8();
     let mut d = facepilot_vision::face::FaceDetector::new().unwrap();
     d.max_side = 4000; // the faces are small: detect at full resolution
     let faces = d.detect(img.as_raw(), img.width() as usize, img.height() as usize);

@@ -1,6 +1,6 @@
 //! The shipped model (models/default) on subjects it never saw, and a short headless demo.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use facepilot_data::generate::{GenConfig, generate};
 use facepilot_model::Gba;
@@ -9,8 +9,16 @@ use facepilot_model::infer::cpu;
 use facepilot_train::train::predict_windows;
 use facepilot_train::{ClipSet, Evaluation, Sampling};
 
+/// This crate's folder, read when the test runs: cargo sets it then too, and a build cache shared
+/// by two clones may hold a test binary compiled in the other one.
+fn manifest_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")))
+}
+
 fn model_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default")
+    manifest_dir().join("../../models/default")
 }
 
 /// The shipped model on 550 clips of 25 subjects it never saw.
@@ -64,7 +72,7 @@ fn a_headless_demo_gives_the_scripted_commands() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("demo.json");
     let trace = dir.path().join("trace.csv");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/ci.script");
+    let script = manifest_dir().join("tests/data/ci.script");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_facepilot"))
         .args(["demo", "--headless", "--fast", "--quiet", "--subject", "90002", "--script"])
         .arg(&script)

@@ -30,7 +30,10 @@ fn can_render() -> bool {
 fn under_xvfb(args: &[&str]) -> std::process::Output {
     let mut c = Command::new("xvfb-run");
     c.args(["-a", "-s", "-screen 0 1600x900x24", bin()]).args(args);
-    c.current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."));
+    // Read when the test runs: a build cache shared by two clones may hold a binary built in the other.
+    c.current_dir(
+        Path::new(&std::env::var_os("CARGO_MANIFEST_DIR").unwrap_or(env!("CARGO_MANIFEST_DIR").into())).join("../.."),
+    );
     c.output().expect("running xvfb-run")
 }
 

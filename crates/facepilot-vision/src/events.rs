@@ -287,39 +287,35 @@ mod tests {
         assert!(matches!(e.on_face(None, 1), Some(Event::FaceLost { .. })));
     }
 
+    /// Runs of `(class, probability, frames)`, one after the other.
+    fn runs(parts: &[(usize, f32, usize)]) -> Vec<(usize, f32)> {
+        parts.iter().flat_map(|&(c, p, n)| std::iter::repeat_n((c, p), n)).collect()
+    }
+
+    /// The gestures `stream` fires under the default profile.
+    fn fired(stream: &[(usize, f32)]) -> Vec<(u64, String)> {
+        run(&mut EventEngine::new(&Profile::default(), &classes()), stream)
+    }
+
     #[test]
     fn a_blink_that_turns_into_a_wink_gives_the_wink_alone() {
         let (blink, wink) = (4, 9); // blink_left, wink (DESIGN §2 order)
-        let mut e = EventEngine::new(&Profile::default(), &classes());
+        let names = |f: &[(u64, String)]| f.iter().map(|f| f.1.clone()).collect::<Vec<_>>();
         // A wink: its first frames look like a left blink, then the wink, then the blink again
         // as the eye opens.
-        let mut s = vec![(0, 0.9); 5];
-        s.extend([(blink, 0.95); 4]);
-        s.extend([(wink, 0.9); 6]);
-        s.extend([(blink, 0.9); 4]);
-        s.extend([(0, 0.9); 20]);
-        let fired = run(&mut e, &s);
-        assert_eq!(fired.iter().map(|f| f.1.as_str()).collect::<Vec<_>>(), ["wink"], "{fired:?}");
+        let f = fired(&runs(&[(0, 0.9, 5), (blink, 0.95, 4), (wink, 0.9, 6), (blink, 0.9, 4), (0, 0.9, 20)]));
+        assert_eq!(names(&f), ["wink"], "{f:?}");
         // A wink held for a second: its reopening comes long after the wink fired, but right
         // after the wink was last seen, so it is still the wink's tail.
-        let mut e = EventEngine::new(&Profile::default(), &classes());
-        let mut s = vec![(0, 0.9); 5];
-        s.extend([(wink, 0.95); 30]);
-        s.extend([(blink, 0.95); 6]);
-        s.extend([(0, 0.9); 20]);
-        let fired = run(&mut e, &s);
-        assert_eq!(fired.iter().map(|f| f.1.as_str()).collect::<Vec<_>>(), ["wink"], "{fired:?}");
+        let f = fired(&runs(&[(0, 0.9, 5), (wink, 0.95, 30), (blink, 0.95, 6), (0, 0.9, 20)]));
+        assert_eq!(names(&f), ["wink"], "{f:?}");
         // A real left blink still fires, once its confirmation time (400 ms) has passed, on the
         // frame that decided it.
-        let mut e = EventEngine::new(&Profile::default(), &classes());
-        let mut s = vec![(0, 0.9); 5];
-        s.extend([(blink, 0.95); 4]);
-        s.extend([(0, 0.9); 20]);
-        let fired = run(&mut e, &s);
-        assert_eq!(fired.len(), 1, "{fired:?}");
-        assert_eq!(fired[0].1, "blink_left");
+        let f = fired(&runs(&[(0, 0.9, 5), (blink, 0.95, 4), (0, 0.9, 20)]));
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert_eq!(f[0].1, "blink_left");
         // Voted at frame 7 (3 of 5, at 233 ms), due 400 ms later: the first frame at or after
         // 633 ms is frame 20 at 30 FPS.
-        assert_eq!(fired[0].0, 20);
+        assert_eq!(f[0].0, 20);
     }
 }

@@ -50,6 +50,11 @@ pub fn softmax_row(logits: &[f32]) -> Vec<f32> {
     e.into_iter().map(|x| x / s).collect()
 }
 
+/// Index of the largest value (the first of equals; 0 for an empty row).
+pub fn argmax(row: &[f32]) -> usize {
+    row.iter().enumerate().fold(0, |b, (i, v)| if *v > row[b] { i } else { b })
+}
+
 /// Logits of clips given as `(values, shape)`, on a folded copy of `net`.
 pub fn predict(net: &Gba, values: Vec<f32>, shape: &[usize], device: &Device) -> Result<Vec<Vec<f32>>> {
     let clip = clip_tensor(values, shape, device)?;

@@ -103,8 +103,8 @@ pub struct Profile {
     #[serde(default)]
     pub triggers: BTreeMap<String, Trigger>,
     /// Gesture → the gesture whose start looks like it (a wink starts as a one-eye blink): the
-    /// first waits `events.confirm_ms` and is dropped if the second fires meanwhile (or fired
-    /// within that long before: the end of a wink looks like a blink too).
+    /// first waits `events.confirm_ms` and is dropped if the second fires meanwhile (or was under
+    /// way within that long before: the end of a wink looks like a blink too).
     #[serde(default = "default_supersede")]
     pub supersede: BTreeMap<String, String>,
 }
@@ -186,7 +186,8 @@ impl Profile {
             ),
         })?;
         // The defaults of absent tables cover only the gestures this profile has.
-        let has = |key| toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key(key));
+        let table = toml::from_str::<toml::Table>(text).unwrap_or_default();
+        let has = |key| table.contains_key(key);
         let classes = profile.classes.clone();
         if !has("bindings") {
             profile.bindings.retain(|g, _| classes.contains(g));

@@ -4,6 +4,7 @@
 
 use std::collections::BTreeMap;
 
+use facepilot_model::infer::argmax;
 use serde::Serialize;
 
 use crate::clips::ClipSet;
@@ -53,10 +54,6 @@ pub struct Evaluation {
     pub per_condition: BTreeMap<String, GroupScore>,
     /// The lowest per-class recall and its class.
     pub min_recall: (String, f64),
-}
-
-fn argmax(row: &[f32]) -> usize {
-    row.iter().enumerate().fold(0, |b, (i, v)| if *v > row[b] { i } else { b })
 }
 
 fn ratio(a: usize, b: usize) -> f64 {

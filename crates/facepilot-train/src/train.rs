@@ -16,7 +16,7 @@ use burn::tensor::TensorData;
 use facepilot_data::augment::Augment;
 use facepilot_data::rng::Rng;
 use facepilot_model::engine::FastGba;
-use facepilot_model::infer::{cpu, values};
+use facepilot_model::infer::{argmax, cpu, values};
 use facepilot_model::{Gba, GbaConfig};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -217,8 +217,7 @@ pub fn loss_and_correct(logits: &[f32], k: usize, labels: &[i64]) -> (f64, usize
         let m = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
         let lse = m + row.iter().map(|v| (v - m).exp()).sum::<f32>().ln();
         loss += (lse - row[y as usize]) as f64;
-        let arg = row.iter().enumerate().fold(0, |b, (i, v)| if *v > row[b] { i } else { b });
-        correct += (arg == y as usize) as usize;
+        correct += (argmax(row) == y as usize) as usize;
     }
     (loss, correct)
 }

@@ -6,6 +6,7 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
+use facepilot_model::infer::argmax;
 use facepilot_protocol::bindings::{Profile, Trigger};
 use facepilot_protocol::command::Command;
 
@@ -106,7 +107,7 @@ impl EventEngine {
             out.push(self.gesture(g, probability, captured_at_us, frame));
             self.pending = None;
         }
-        let top = probs.iter().enumerate().fold(0, |b, (i, p)| if *p > probs[b] { i } else { b });
+        let top = argmax(probs);
         let vote = (Some(top) != self.neutral && top < self.thresholds.len() && probs[top] >= self.thresholds[top])
             .then_some(top);
         self.history.push_back(vote);
@@ -140,12 +141,10 @@ impl EventEngine {
             }
             match self.superseded_by[g] {
                 Some(s) => {
-                    // The superseder fired, or was still under way, within the confirmation
-                    // time: this is its tail (a wink's eye reopening looks like a left blink).
-                    let recent = [self.last_fired.get(&s).copied(), self.last_voted[s]]
-                        .into_iter()
-                        .flatten()
-                        .any(|t| captured_at_us.saturating_sub(t) < self.confirm_us);
+                    // The superseder was under way (it votes on every frame it fires, too) within
+                    // the confirmation time: this is its tail (a wink's eye reopening looks like
+                    // a left blink).
+                    let recent = self.last_voted[s].is_some_and(|t| captured_at_us.saturating_sub(t) < self.confirm_us);
                     if !recent {
                         self.pending = Some((g, probs[g], captured_at_us + self.confirm_us));
                     }

@@ -5,6 +5,8 @@
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use facepilot_model::infer::argmax;
+
 use crate::events::Event;
 use crate::pipeline::FrameOutput;
 use crate::source::{Frame, SourceError};
@@ -33,8 +35,7 @@ impl Trace {
         let performing = frame.truth.as_ref().and_then(|t| t.performing).map(|i| i.to_string()).unwrap_or_default();
         let (top, probs) = match &out.probabilities {
             Some(p) => {
-                let top = p.iter().enumerate().fold(0, |b, (i, v)| if *v > p[b] { i } else { b });
-                let name = self.classes.get(top).cloned().unwrap_or_default();
+                let name = self.classes.get(argmax(p)).cloned().unwrap_or_default();
                 (name, p.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(","))
             }
             // The window is not full yet: empty cells.

@@ -9,8 +9,6 @@ use std::time::Instant;
 use burn::module::Module;
 use burn::nn::loss::CrossEntropyLossConfig;
 use burn::optim::AdamConfig;
-use burn::prelude::*;
-use burn::tensor::TensorData;
 use facepilot_data::augment::Augment;
 use facepilot_data::preprocess::normalise_into;
 use facepilot_data::rng::Rng;
@@ -67,6 +65,7 @@ pub fn pretrain_frames(
     batch: usize,
     lr: f64,
     seed: u64,
+    shards: usize,
     on_epoch: &mut dyn FnMut(PretrainEpoch),
 ) -> Gba {
     let device = net.proj.weight.val().device();
@@ -100,10 +99,11 @@ pub fn pretrain_frames(
                 })
                 .collect();
             let b = chunk.len();
-            let xt = Tensor::<4>::from_data(TensorData::new(x, [b, 3, s, s]), &device);
-            let logits = model.head.forward(model.net.frame_features(xt));
             let (l, c);
-            (model, l, c) = descend(model, &mut optim, &ce, lr, logits, &y);
+            (model, l, c) =
+                descend(model, &mut optim, &ce, lr, &x, [b, 3, s, s], &y, shards, |m: &FrameClassifier, x| {
+                    m.head.forward(m.net.frame_features(x))
+                });
             loss_sum += l;
             correct += c;
             seen += b;

@@ -48,6 +48,13 @@ pub struct TrainOptions {
     /// (before its onset or after its end) and labelled `neutral`, when the clip has room.
     #[serde(default)] // runs saved before the option existed
     pub idle_windows: f32,
+    /// Parts each batch is split into, their passes on threads of their own ([`sharded_grads`]).
+    #[serde(default = "one_shard")] // runs saved before the option existed had one
+    pub shards: usize,
+}
+
+fn one_shard() -> usize {
+    1
 }
 
 impl Default for TrainOptions {
@@ -62,6 +69,7 @@ impl Default for TrainOptions {
             steps_per_epoch: 0,
             pretrain_epochs: 0,
             idle_windows: 0.0,
+            shards: 2,
         }
     }
 }
@@ -222,23 +230,92 @@ pub fn loss_and_correct(logits: &[f32], k: usize, labels: &[i64]) -> (f64, usize
     (loss, correct)
 }
 
-/// One Adam step on the cross-entropy of `logits` (computed by `model`) against `labels`;
-/// returns the updated model, the summed loss and the correct count of the batch.
-pub fn descend<M: Module>(
+/// The gradients of the mean cross-entropy of `forward(model, x)` against `labels` (`x` of shape
+/// `shape`, rows first), with the summed loss and the correct count.
+///
+/// The batch is split into `shards` parts whose forward and backward passes run on threads of
+/// their own: burn's CPU operations alone keep only about 1.2 of this machine's 2 cores busy.
+/// Each shard works on a fork of `model` (fresh autograd leaves, the same parameter ids), its
+/// loss weighted by its share of the rows, so the summed gradients are the whole batch's mean
+/// gradient. BatchNorm normalises each shard by its own statistics (as data-parallel PyTorch
+/// does without SyncBatchNorm); its running statistics are averaged over the shards.
+pub fn sharded_grads<M, const D: usize, F>(
+    model: &M,
+    ce: &burn::nn::loss::CrossEntropyLoss,
+    x: &[f32],
+    shape: [usize; D],
+    labels: &[i64],
+    shards: usize,
+    forward: F,
+) -> (GradientsParams, f64, usize)
+where
+    M: Module + Clone + Send,
+    F: Fn(&M, Tensor<D>) -> Tensor<2> + Sync,
+{
+    let rows = shape[0].max(1);
+    let per = x.len() / rows;
+    let chunk = rows.div_ceil(shards.clamp(1, rows));
+    // The model's own device: autodiff tracking is part of it.
+    let device = model.devices().into_iter().next().unwrap_or_else(|| cpu().autodiff());
+    let run = |m: M, lo: usize, hi: usize| {
+        let m = m.fork(&device);
+        let mut dims = shape;
+        dims[0] = hi - lo;
+        let xt = Tensor::<D>::from_data(TensorData::new(x[lo * per..hi * per].to_vec(), dims), &device);
+        let logits = forward(&m, xt);
+        let ys = &labels[lo..hi];
+        let targets = Tensor::<1, Int>::from_data(TensorData::new(ys.to_vec(), [hi - lo]), &device);
+        let loss = ce.forward(logits.clone(), targets).mul_scalar((hi - lo) as f64 / rows as f64);
+        let grads = GradientsParams::from_grads(loss.backward(), &m);
+        let k = logits.dims()[1];
+        let (l, c) = loss_and_correct(&values(logits.detach()), k, ys);
+        (grads, l, c)
+    };
+    let bounds: Vec<(usize, usize)> = (0..rows).step_by(chunk).map(|lo| (lo, (lo + chunk).min(rows))).collect();
+    let parts: Vec<(GradientsParams, f64, usize)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = bounds[1..]
+            .iter()
+            .map(|&(lo, hi)| {
+                let m = model.clone();
+                let run = &run;
+                scope.spawn(move || run(m, lo, hi))
+            })
+            .collect();
+        let mut parts = vec![run(model.clone(), bounds[0].0, bounds[0].1)];
+        // A shard that panicked is a bug in burn or here: raise it again on this thread.
+        parts.extend(handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))));
+        parts
+    });
+    let mut acc = burn::optim::GradientsAccumulator::<M>::new();
+    let (mut loss, mut correct) = (0.0, 0);
+    for (g, l, c) in parts {
+        acc.accumulate(model, g);
+        loss += l;
+        correct += c;
+    }
+    (acc.grads(), loss, correct)
+}
+
+/// One Adam step on [`sharded_grads`]; returns the updated model, the summed loss and the
+/// correct count of the batch.
+#[allow(clippy::too_many_arguments)]
+pub fn descend<M, const D: usize, F>(
     model: M,
     optim: &mut burn::optim::ModuleOptimizer,
     ce: &burn::nn::loss::CrossEntropyLoss,
     lr: f64,
-    logits: Tensor<2>,
+    x: &[f32],
+    shape: [usize; D],
     labels: &[i64],
-) -> (M, f64, usize) {
-    let [b, k] = logits.dims();
-    let targets = Tensor::<1, Int>::from_data(TensorData::new(labels.to_vec(), [b]), &logits.device());
-    let loss = ce.forward(logits.clone(), targets);
-    let grads = GradientsParams::from_grads(loss.backward(), &model);
-    let model = optim.step(lr, model, grads);
-    let (l, c) = loss_and_correct(&values(logits.detach()), k, labels);
-    (model, l, c)
+    shards: usize,
+    forward: F,
+) -> (M, f64, usize)
+where
+    M: Module + Clone + Send,
+    F: Fn(&M, Tensor<D>) -> Tensor<2> + Sync,
+{
+    let (grads, loss, correct) = sharded_grads(&model, ce, x, shape, labels, shards, forward);
+    (optim.step(lr, model, grads), loss, correct)
 }
 
 /// Logits of the evaluation windows of `idx`, with the fast inference path.
@@ -394,6 +471,7 @@ pub fn train_run(
                     // Single frames tolerate (and need) a bolder step than the clip network.
                     opts.lr * 2.0,
                     opts.seed,
+                    opts.shards,
                     &mut |e| progress(Progress::Pretrain(e)),
                 );
             }
@@ -444,10 +522,9 @@ pub fn train_run(
                 opts.idle_windows,
             );
             let b = idx.len();
-            let x = Tensor::<5>::from_data(TensorData::new(x, [b, sampling.frames, 3, s, s]), &device);
-            let logits = model.forward(x);
+            let shape = [b, sampling.frames, 3, s, s];
             let (l, c);
-            (model, l, c) = descend(model, &mut optim, &ce, lr, logits, &y);
+            (model, l, c) = descend(model, &mut optim, &ce, lr, &x, shape, &y, opts.shards, |m: &Gba, x| m.forward(x));
             loss_sum += l;
             correct += c;
             seen += b;
@@ -496,4 +573,38 @@ pub fn train_run(
     }
     let seconds = started.elapsed().as_secs_f64();
     Ok(RunOutcome { state, best, seconds, clips_per_s: clips_seen as f64 / seconds.max(1e-9) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use facepilot_model::linear::Linear;
+
+    /// The gradients of a batch split over threads are those of the whole batch, however it is
+    /// split (a model without BatchNorm, whose shards see the same function).
+    #[test]
+    fn sharded_gradients_are_the_whole_batch_gradient() {
+        let device = cpu().autodiff();
+        let model = Linear::new(6, 4, true, &device);
+        let ce = CrossEntropyLossConfig::new().init(&device);
+        let rows = 7;
+        let x: Vec<f32> = (0..rows * 6).map(|i| ((i * 37 % 11) as f32 - 5.0) / 4.0).collect();
+        let labels: Vec<i64> = (0..rows as i64).map(|i| i % 4).collect();
+        let grads = |shards| {
+            let (g, loss, correct) =
+                sharded_grads(&model, &ce, &x, [rows, 6], &labels, shards, |m: &Linear, x| m.forward(x));
+            let w: Tensor<2> = g.get(model.weight.id).expect("a weight gradient");
+            let b: Tensor<1> = g.get(model.bias.as_ref().unwrap().id).expect("a bias gradient");
+            (values(w), values(b), loss, correct)
+        };
+        let whole = grads(1);
+        assert!(whole.0.iter().any(|v| v.abs() > 1e-3), "a gradient to compare: {:?}", whole.0);
+        for shards in [2, 3, 7, 20] {
+            let split = grads(shards);
+            for (a, b) in whole.0.iter().chain(&whole.1).zip(split.0.iter().chain(&split.1)) {
+                assert!((a - b).abs() < 1e-5, "{shards} shards: {a} vs {b}");
+            }
+            assert!((whole.2 - split.2).abs() < 1e-4 && whole.3 == split.3, "{shards} shards: loss, correct");
+        }
+    }
 }

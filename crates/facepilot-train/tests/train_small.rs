@@ -21,13 +21,13 @@ fn a_short_training_run_rises_well_above_chance() {
         generate(&c, |_, _| {}).unwrap();
         c.out
     };
-    let train_dir = make("train", 6, 0, 1);
+    let train_dir = make("train", 8, 0, 1);
     let val_dir = make("val", 3, 500, 2);
     // Four classes that differ in the large (mouth, whole head) keep this quick.
     let classes: Vec<String> = ["neutral", "smile", "mouth_open", "head_tilt"].iter().map(|s| s.to_string()).collect();
     let set = ClipSet::load(&train_dir, Some(&classes), 48, 7, &|_, _| {}).unwrap();
     let val = ClipSet::load(&val_dir, Some(&classes), 48, 7, &|_, _| {}).unwrap();
-    assert_eq!(set.clips.len(), 6 * 4 * 3);
+    assert_eq!(set.clips.len(), 8 * 4 * 3);
     let config = GbaConfig::new()
         .with_width(0.5)
         .with_num_classes(4)
@@ -48,13 +48,16 @@ fn a_short_training_run_rises_well_above_chance() {
         steps_per_epoch: 0,
         pretrain_epochs: 90,
         idle_windows: 0.0,
+        shards: 2,
     };
     let train: Vec<usize> = (0..set.clips.len()).collect();
     let val_idx: Vec<usize> = (0..val.clips.len()).collect();
     let run = dir.path().join("run");
     let data = RunData { set: &set, train: &train, val_set: &val, val: &val_idx };
     let out = train_run(data, &config, &opts, &run, Init::Fresh, &mut |_| {}).unwrap();
-    let best = out.state.history.iter().map(|r| r.val_acc).fold(0.0, f64::max);
+    let accs: Vec<f64> = out.state.history.iter().map(|r| r.val_acc).collect();
+    eprintln!("validation accuracy per epoch: {accs:.3?}");
+    let best = accs.iter().cloned().fold(0.0, f64::max);
     assert!(best >= 0.5, "validation accuracy {best:.3} (chance 0.25): {:?}", out.state.history);
     // The run folder reloads as a model, with its frame sampling.
     let (cfg, _) = facepilot_model::Gba::load(&run.join("best.safetensors"), &facepilot_model::infer::cpu()).unwrap();

@@ -6,14 +6,14 @@ use std::time::Instant;
 use anyhow::Result;
 use burn::module::Module;
 use burn::nn::loss::CrossEntropyLossConfig;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::AdamConfig;
 use burn::prelude::*;
-use burn::tensor::TensorData;
 use clap::Args;
 use facepilot_data::actor::{Actor, Script};
 use facepilot_model::infer::cpu;
 use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
+use facepilot_train::train::descend;
 use facepilot_vision::face::{CROP_PER_BOX, FaceBox, FaceDetector};
 use facepilot_vision::source::SyntheticSource;
 use facepilot_vision::{FaceMode, FrameSource, Pace, Pipeline};
@@ -175,16 +175,20 @@ pub fn detector(b: DetectorBench, common: &Common) -> Result<()> {
 }
 
 /// Training steps (Adam, cross-entropy, BatchNorm in training mode) at the reference's setting
-/// and at the shipped model's.
+/// and at the shipped model's, the batch whole and split into shards on threads of their own.
 pub fn train(b: TrainBench, common: &Common) -> Result<()> {
     // The reference: a batch of 8 clips × 8 frames × 112² on GhostNet 1.0 in ~706 ms (PyTorch,
     // this machine, ../shared/reference/README.md).
     const TORCH_MS: f64 = 706.0;
     let device = cpu().autodiff();
     let mut rows = Vec::new();
-    for (name, width, size, batch) in
-        [("reference (1.0, 112², 8 clips)", 1.0, 112, 8), ("shipped (0.5, 80², 16 clips)", 0.5, 80, 16)]
-    {
+    for (name, width, size, batch, shards) in [
+        ("reference (1.0, 112², 8 clips)", 1.0, 112, 8, 1),
+        ("reference, 2 shards", 1.0, 112, 8, 2),
+        ("shipped (0.5, 80², 16 clips)", 0.5, 80, 16, 1),
+        ("shipped, 2 shards", 0.5, 80, 16, 2),
+        ("shipped, 4 shards", 0.5, 80, 16, 4),
+    ] {
         let config = GbaConfig::new().with_width(width).with_image_size(size);
         let mut model = Gba::new(&config, &device)?.train();
         let ce = CrossEntropyLossConfig::new().init(&device);
@@ -193,11 +197,12 @@ pub fn train(b: TrainBench, common: &Common) -> Result<()> {
         let mut times = Vec::new();
         for i in 0..=b.steps {
             let t0 = Instant::now();
-            let x = Tensor::<5>::from_data(TensorData::new(vec![0.1f32; n], [batch, 8, 3, size, size]), &device);
-            let y = Tensor::<1, Int>::from_data(TensorData::new(vec![1i64; batch], [batch]), &device);
-            let loss = ce.forward(model.forward(x), y);
-            let g = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(1e-3, model, g);
+            let x = vec![0.1f32; n];
+            let y = vec![1i64; batch];
+            (model, _, _) =
+                descend(model, &mut optim, &ce, 1e-3, &x, [batch, 8, 3, size, size], &y, shards, |m: &Gba, x| {
+                    m.forward(x)
+                });
             if i > 0 {
                 times.push(t0.elapsed().as_secs_f64() * 1e3);
             }
@@ -218,11 +223,13 @@ pub fn train(b: TrainBench, common: &Common) -> Result<()> {
             r["clips_per_s"].as_f64().unwrap_or(0.0)
         );
     }
-    let ours = rows[0]["step_ms"].as_f64().unwrap_or(f64::NAN);
+    let (one, two) = (rows[0]["step_ms"].as_f64().unwrap_or(f64::NAN), rows[1]["step_ms"].as_f64().unwrap_or(f64::NAN));
     println!(
-        "PyTorch (reference README, same machine): {TORCH_MS:.0} ms, {:.1} clips/s → burn takes {:.2}× its time",
+        "PyTorch (reference README, same machine): {TORCH_MS:.0} ms, {:.1} clips/s → burn takes {:.2}× its time, \
+         {:.2}× with 2 shards (what `train` does by default)",
         8.0 * 1e3 / TORCH_MS,
-        ours / TORCH_MS
+        one / TORCH_MS,
+        two / TORCH_MS
     );
     Ok(())
 }

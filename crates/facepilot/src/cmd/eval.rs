@@ -1,6 +1,7 @@
 //! `facepilot eval`: a trained model on a data folder — accuracy, the per-class table, the
 //! confusion matrix (CSV and PNG), the training curves, per-subject and per-lighting accuracy.
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -62,8 +63,10 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let sampling = Sampling { frames: config.frames, stride: config.frame_stride };
     let classes = config.classes();
     let quiet = a.common.quiet || a.common.json;
+    // A rewritten count on a terminal; in a log, the final count alone.
+    let tty = std::io::stderr().is_terminal();
     let set = ClipSet::load(&a.data, Some(&classes), config.image_size, sampling.span(), &|done, total| {
-        if !quiet && (done % 100 == 0 || done == total) {
+        if !quiet && ((tty && done % 100 == 0) || done == total) {
             eprint!("\rloading {done}/{total} clips");
         }
     })

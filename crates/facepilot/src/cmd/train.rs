@@ -91,6 +91,10 @@ pub struct TrainArgs {
     /// labelled neutral (clips longer than a window, e.g. `gen --frames 32`).
     #[arg(long, default_value_t = 0.0)]
     idle_windows: f32,
+    /// Parts each batch is split into, their forward and backward passes on threads of their own
+    /// (burn's CPU operations alone keep only about 1.2 cores busy); 1 = the whole batch at once.
+    #[arg(long, default_value_t = 2)]
+    shards: usize,
     #[command(flatten)]
     common: Common,
 }
@@ -154,8 +158,10 @@ impl Reporter {
 
 fn load(path: &Path, classes: Option<&[String]>, size: usize, span: usize, quiet: bool) -> Result<ClipSet> {
     let t0 = Instant::now();
+    // A rewritten count on a terminal; in a log, the final count alone.
+    let tty = std::io::stderr().is_terminal();
     let set = ClipSet::load(path, classes, size, span, &|done, total| {
-        if !quiet && (done % 100 == 0 || done == total) {
+        if !quiet && ((tty && done % 100 == 0) || done == total) {
             eprint!("\rloading {}: {done}/{total} clips", path.display());
         }
     })
@@ -211,6 +217,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         steps_per_epoch: a.steps_per_epoch,
         pretrain_epochs: if a.resume { 0 } else { a.pretrain_epochs },
         idle_windows: a.idle_windows,
+        shards: a.shards.max(1),
     };
     let kind = match a.split {
         Split::Subject => SplitKind::Subject,

@@ -174,10 +174,7 @@ pub fn apply_gesture(e: &mut Expression, class: &str, g: f32, tilt_side: f32) {
         "blink_right" => e.eye_open[1] = 1.0 - g,
         "mouth_open" => e.mouth_open = g,
         "puff_cheeks" => e.puff = g,
-        "lip_bite" => {
-            e.lip_bite = g;
-            e.mouth_open = 0.04 * g;
-        }
+        "lip_bite" => e.lip_bite = g,
         "wink" => {
             // A held one-eye closure with the same-side cheek raised (image-left eye; the
             // flip augmentation makes image-right winks).

@@ -280,8 +280,20 @@ impl Scene {
         }
         // Mouth.
         // A smile widens the mouth, lifts its corners and parts the lips on the upper teeth; a
-        // frown pulls the corners well down.
-        let mw = id.mouth_w * (1.0 - 0.4 * e.puff) * (1.0 + 0.3 * e.smile.max(0.0));
+        // frown pulls the corners well down; a lip bite presses the lips in.
+        let mw = id.mouth_w * (1.0 - 0.4 * e.puff) * (1.0 + 0.3 * e.smile.max(0.0)) * (1.0 - 0.12 * e.lip_bite);
+        // A smile deepens the folds from the nose wings to past the mouth corners.
+        if e.smile > 0.1 {
+            let (v0, v1) = (nose_tip - 0.02, id.mouth_y - 0.12 * e.smile + 0.06);
+            if fv > v0 && fv < v1 {
+                let s = (fv - v0) / (v1 - v0);
+                let along = 0.1 + (mw + 0.04 - 0.1) * s + 0.035 * (s * std::f32::consts::PI).sin();
+                let d = (fu.abs() - along).abs();
+                if d < 0.025 {
+                    c = mix(c, scale(id.skin, 0.58), e.smile.min(1.0) * (1.0 - d / 0.025));
+                }
+            }
+        }
         if fu.abs() < mw * 1.05 {
             let t = (fu / mw).clamp(-1.0, 1.0);
             let centre = id.mouth_y - e.smile * 0.16 * t * t + 0.04 * e.smile;
@@ -289,20 +301,29 @@ impl Scene {
             let gap = 0.16 * open * (1.0 - t * t).max(0.0).sqrt();
             let lip = 0.034 * (1.0 - 0.5 * e.puff) * (1.0 - t * t).max(0.2);
             let dv = fv - centre;
+            // Lip bite: the upper teeth rest on the lower lip, which is drawn in under them (a
+            // thin strip in shadow) and bunches the chin below it.
+            let bite = e.lip_bite * (1.0 - t * t).max(0.0).sqrt();
+            let top = -gap * 0.35; // the upper lip's lower edge
+            let teeth_end = top + 0.08 * bite;
+            let lower_top = if bite > 0.15 { (gap * 0.65).max(teeth_end + 0.012) } else { gap * 0.65 };
+            let lower_end = lower_top + lip * 1.3 * (1.0 - 0.6 * e.lip_bite);
             if fu.abs() <= mw {
-                if gap > 0.004 && dv > -gap * 0.35 && dv < gap * 0.65 {
-                    // The open mouth: upper teeth, then the dark inside.
-                    c = if dv < -gap * 0.35 + 0.03 { [0.92, 0.9, 0.85] } else { [0.25, 0.05, 0.06] };
-                } else if dv > -gap * 0.35 - lip && dv <= -gap * 0.35 {
+                if dv > top - lip && dv <= top {
                     c = id.lips; // upper lip
-                } else if dv >= gap * 0.65 && dv < gap * 0.65 + lip * 1.3 {
-                    // Lower lip, or the upper teeth resting on it in a lip bite.
-                    c = if e.lip_bite > 0.3 && fu.abs() < mw * 0.75 && dv < gap * 0.65 + lip * 1.4 * e.lip_bite {
-                        [0.95, 0.93, 0.88]
-                    } else {
-                        id.lips
-                    };
+                } else if bite > 0.15 && dv > top && dv < teeth_end {
+                    c = [0.95, 0.93, 0.88]; // upper teeth on the lower lip
+                } else if bite > 0.15 && dv >= teeth_end && dv < lower_top {
+                    c = scale(id.lips, 0.45); // the shadow the teeth cast on the lip
+                } else if gap > 0.004 && dv > top && dv < gap * 0.65 {
+                    // The open mouth: upper teeth, then the dark inside.
+                    c = if dv < top + 0.03 { [0.92, 0.9, 0.85] } else { [0.25, 0.05, 0.06] };
+                } else if dv >= lower_top && dv < lower_end {
+                    c = if bite > 0.15 { scale(id.lips, 0.8) } else { id.lips }; // lower lip
                 }
+            }
+            if e.lip_bite > 0.3 && fu.abs() < mw * 0.7 && (dv - lower_end - 0.045).abs() < 0.012 {
+                c = mix(c, scale(id.skin, 0.6), e.lip_bite); // the bunched chin's crease
             }
         }
         Some(self.lit(c, u, v, 1.0))
@@ -353,4 +374,66 @@ fn box_blur(img: &[f32], size: usize, r: usize) -> Vec<f32> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clip::apply_gesture;
+
+    fn face(class: &str) -> Expression {
+        let mut e = Expression::neutral();
+        apply_gesture(&mut e, class, 1.0, 1.0);
+        e
+    }
+
+    /// What the mouth shows down its middle: (teeth samples, dark-inside samples).
+    fn mouth_column(scene: &Scene, e: &Expression) -> (usize, usize) {
+        let y = scene.identity.mouth_y;
+        let (mut teeth, mut inside) = (0, 0);
+        for k in 0..150 {
+            let c = scene.shade(0.0, y - 0.1 + k as f32 * 0.002, e).unwrap();
+            if c[1] / c[0] > 0.85 && c[2] / c[0] > 0.85 {
+                teeth += 1;
+            } else if c[1] / c[0] < 0.3 {
+                inside += 1;
+            }
+        }
+        (teeth, inside)
+    }
+
+    #[test]
+    fn a_lip_bite_shows_teeth_on_the_lip_and_a_smile_parts_the_lips() {
+        for seed in 0..20 {
+            let mut scene = Scene::new(Identity::new(seed), &mut Rng::new(seed));
+            scene.identity.beard = false; // a grey beard reads as teeth here
+            assert_eq!(mouth_column(&scene, &face("neutral")), (0, 0), "seed {seed}");
+            let (teeth, inside) = mouth_column(&scene, &face("lip_bite"));
+            assert!(teeth >= 30 && inside == 0, "seed {seed}: lip bite {teeth} {inside}");
+            let (teeth, inside) = mouth_column(&scene, &face("smile"));
+            assert!(teeth > 0 && inside > 0, "seed {seed}: smile {teeth} {inside}");
+            let (_, inside) = mouth_column(&scene, &face("mouth_open"));
+            assert!(inside >= 30, "seed {seed}: mouth open {inside}");
+        }
+    }
+
+    #[test]
+    fn a_smile_deepens_the_folds_beside_the_mouth() {
+        for seed in 0..20 {
+            let scene = Scene::new(Identity::new(seed), &mut Rng::new(seed));
+            let id = &scene.identity;
+            let v = (id.eye_y + 0.08 + id.nose_len + id.mouth_y) / 2.0;
+            let darkest = |e: &Expression| {
+                (0..100)
+                    .map(|k| {
+                        let u = k as f32 * 0.005;
+                        let (a, b) = (scene.shade(u, v, e).unwrap(), scene.shade(u, v, &face("neutral")).unwrap());
+                        (a[0] + a[1] + a[2]) / (b[0] + b[1] + b[2])
+                    })
+                    .fold(f32::INFINITY, f32::min)
+            };
+            assert!(darkest(&face("smile")) < 0.8, "seed {seed}");
+            assert!(darkest(&face("lip_bite")) > 0.99, "seed {seed}");
+        }
+    }
 }

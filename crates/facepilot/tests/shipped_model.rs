@@ -50,9 +50,11 @@ fn evaluate_unseen() -> Evaluation {
 fn the_shipped_model_keeps_its_accuracy_on_unseen_subjects() {
     let e = evaluate_unseen();
     let report = e.markdown();
-    // Measured on this set: 97.82 % accuracy, neutral taken for a gesture 2 %.
-    assert!(e.accuracy >= 0.95, "accuracy {:.4}\n{report}", e.accuracy);
-    assert!(e.neutral_as_gesture.unwrap() <= 0.08, "neutral taken for a gesture\n{report}");
+    // Measured on this set: 98.73 % accuracy, lowest recall 94 % (smile, lip_bite), neutral
+    // taken for a gesture 0 %.
+    assert!(e.accuracy >= 0.97, "accuracy {:.4}\n{report}", e.accuracy);
+    assert!(e.min_recall.1 >= 0.88, "recall of {} is {:.3}\n{report}", e.min_recall.0, e.min_recall.1);
+    assert!(e.neutral_as_gesture.unwrap() <= 0.04, "neutral taken for a gesture\n{report}");
 }
 
 /// The targets (≥ 99.5% accuracy, every recall ≥ 98%, neutral → gesture ≤ 0.5%):
@@ -88,9 +90,9 @@ fn a_headless_demo_gives_the_scripted_commands() {
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert_eq!(v["gestures_performed"], 20, "{text}");
-    // Today's model gives 1.00 and 0 (models/README.md); the targets are ≥ 0.98 and none.
-    assert!(v["executed_ratio"].as_f64().unwrap() >= 0.95, "{text}");
-    assert!(v["false_commands"].as_u64().unwrap() <= 2, "{text}");
+    // The targets: ≥ 98 % of the gestures give their command, and nothing else.
+    assert!(v["executed_ratio"].as_f64().unwrap() >= 0.98, "{text}");
+    assert_eq!(v["false_commands"].as_u64().unwrap(), 0, "{text}");
     for key in ["fps", "detection_delay_ms", "round_trip_ms", "apex_to_executed_ms", "course_time_s"] {
         assert!(v.get(key).is_some(), "summary lacks {key}");
     }

@@ -82,6 +82,11 @@ impl Identity {
             beard: r.chance(0.25),
         }
     }
+
+    /// Height of the nose tip (the nostrils), in face coordinates.
+    pub fn nose_tip_y(&self) -> f32 {
+        self.eye_y + 0.08 + self.nose_len
+    }
 }
 
 /// One frame's facial state; 0 is relaxed.

@@ -207,7 +207,7 @@ impl Scene {
             }
         }
         // Nose: a shaded ridge and nostrils.
-        let nose_tip = id.eye_y + 0.08 + id.nose_len;
+        let nose_tip = id.nose_tip_y();
         if fu.abs() < 0.025 && fv > id.eye_y + 0.08 && fv < nose_tip {
             c = scale(c, 0.88);
         }
@@ -422,7 +422,7 @@ mod tests {
         for seed in 0..20 {
             let scene = Scene::new(Identity::new(seed), &mut Rng::new(seed));
             let id = &scene.identity;
-            let v = (id.eye_y + 0.08 + id.nose_len + id.mouth_y) / 2.0;
+            let v = (id.nose_tip_y() + id.mouth_y) / 2.0;
             let darkest = |e: &Expression| {
                 (0..100)
                     .map(|k| {

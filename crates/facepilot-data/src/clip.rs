@@ -66,7 +66,7 @@ pub struct ClipSpec {
     /// Lighting condition label.
     pub condition: String,
     #[serde(skip)]
-    scene: Scene,
+    pub(crate) scene: Scene,
     #[serde(skip)]
     seed: u64,
     #[serde(skip)]

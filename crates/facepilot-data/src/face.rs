@@ -4,6 +4,9 @@ use serde::Serialize;
 
 use crate::rng::Rng;
 
+/// The chance that a subject has a beard (`Identity::new`).
+pub const BEARD_CHANCE: f32 = 0.35;
+
 /// What stays the same for a person across clips.
 #[derive(Debug, Clone, Serialize)]
 pub struct Identity {
@@ -43,24 +46,56 @@ pub struct Identity {
     pub hair_style: u8,
     /// Wears glasses.
     pub glasses: bool,
-    /// Has a beard.
-    pub beard: bool,
+    /// Facial hair, if any.
+    pub beard: Option<Beard>,
+}
+
+/// How a beard covers the lower face.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum BeardStyle {
+    /// Short stubble over the jaw, chin and upper lip: the skin shows through.
+    Stubble,
+    /// A full beard: jaw, chin, upper lip and up the sides to the sideburns.
+    Full,
+    /// Moustache and chin only; the jaw is bare.
+    Goatee,
+}
+
+/// Facial hair: where it grows, how dense and what colour.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Beard {
+    /// Where it grows.
+    pub style: BeardStyle,
+    /// How much of the skin it hides where it grows, 0–1.
+    pub density: f32,
+    /// Its colour (linear RGB): the hair's, often darker, sometimes greyer.
+    pub tone: [f32; 3],
 }
 
 fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
     [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
 }
 
+fn scale3(a: [f32; 3], k: f32) -> [f32; 3] {
+    [a[0] * k, a[1] * k, a[2] * k]
+}
+
 impl Identity {
-    /// Draws an identity from a seed.
+    /// Draws an identity from a seed; about a third of them have a beard.
     pub fn new(seed: u64) -> Self {
+        Self::with_beard_chance(seed, BEARD_CHANCE)
+    }
+
+    /// Draws an identity from a seed with a beard at chance `beards` (0–1). The same seed gives
+    /// the same face whatever `beards` is, and a beard at chance p is there at every chance above p.
+    pub fn with_beard_chance(seed: u64, beards: f32) -> Self {
         let mut r = Rng::new(seed ^ 0x1D);
         let skin = mix([0.96, 0.80, 0.69], [0.36, 0.22, 0.15], r.unit().powf(1.2));
         let skin = [skin[0] * r.range(0.95, 1.05), skin[1], skin[2] * r.range(0.93, 1.05)];
         let hair_palette =
             [[0.08, 0.06, 0.05], [0.30, 0.18, 0.09], [0.55, 0.38, 0.20], [0.80, 0.68, 0.45], [0.55, 0.55, 0.55]];
         let iris_palette = [[0.25, 0.15, 0.08], [0.20, 0.35, 0.55], [0.30, 0.45, 0.25], [0.12, 0.08, 0.05]];
-        Self {
+        let mut id = Self {
             seed,
             face_w: r.range(0.70, 0.86),
             chin_taper: r.range(0.15, 0.35),
@@ -79,8 +114,22 @@ impl Identity {
             hair: hair_palette[r.below(hair_palette.len())],
             hair_style: r.below(3) as u8,
             glasses: r.chance(0.3),
-            beard: r.chance(0.25),
+            beard: None,
+        };
+        // Drawn after the rest so that adding beards left every other feature of a subject as it was.
+        if r.chance(beards.clamp(0.0, 1.0)) {
+            let style = [BeardStyle::Stubble, BeardStyle::Full, BeardStyle::Goatee][r.below(3)];
+            let density = match style {
+                BeardStyle::Stubble => r.range(0.25, 0.45),
+                _ => r.range(0.55, 0.9),
+            };
+            let mut tone = scale3(id.hair, r.range(0.65, 1.0));
+            if r.chance(0.2) {
+                tone = mix(tone, [0.62, 0.62, 0.6], r.range(0.4, 0.8));
+            }
+            id.beard = Some(Beard { style, density, tone });
         }
+        id
     }
 
     /// Height of the nose tip (the nostrils), in face coordinates.
@@ -120,5 +169,30 @@ impl Expression {
     /// Relaxed, both eyes open.
     pub fn neutral() -> Self {
         Self { eye_open: [1.0, 1.0], ..Default::default() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_beard_chance_changes_the_beard_and_nothing_else() {
+        let bearded = (0..200).filter(|&s| Identity::new(s).beard.is_some()).count();
+        assert!((50..=90).contains(&bearded), "{bearded} of 200 bearded at chance {BEARD_CHANCE}");
+        for seed in 0..50 {
+            let (none, all, usual) =
+                (Identity::with_beard_chance(seed, 0.0), Identity::with_beard_chance(seed, 1.0), Identity::new(seed));
+            assert!(none.beard.is_none() && all.beard.is_some(), "seed {seed}");
+            // A subject bearded at the usual chance keeps the same beard at a higher one.
+            if usual.beard.is_some() {
+                assert_eq!(usual.beard, Identity::with_beard_chance(seed, 0.7).beard, "seed {seed}");
+            }
+            let shaven = |mut id: Identity| {
+                id.beard = None;
+                format!("{id:?}")
+            };
+            assert_eq!(shaven(none), shaven(all), "seed {seed}");
+        }
     }
 }

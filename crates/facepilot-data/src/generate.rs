@@ -6,6 +6,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use crate::clip::ClipSpec;
+use crate::face::Identity;
 use crate::gestures::CLASSES;
 
 /// What to generate.
@@ -25,6 +26,8 @@ pub struct GenConfig {
     pub size: usize,
     /// Seed.
     pub seed: u64,
+    /// The fraction of subjects with a beard, if not the usual one (`face::BEARD_CHANCE`).
+    pub beards: Option<f32>,
 }
 
 /// A failure writing the data set.
@@ -67,7 +70,10 @@ pub fn generate(c: &GenConfig, mut progress: impl FnMut(usize, usize)) -> Result
         for (class, name) in CLASSES.iter().enumerate() {
             for k in 0..c.clips_per_class as u64 {
                 let clip_id = format!("s{subject:04}_{name}_{k:03}");
-                let spec = ClipSpec::new(class, subject, c.frames, c.seed, k);
+                let mut spec = ClipSpec::new(class, subject, c.frames, c.seed, k);
+                if let Some(p) = c.beards {
+                    spec.scene.identity = Identity::with_beard_chance(subject, p);
+                }
                 let dir = c.out.join(name).join(&clip_id);
                 std::fs::create_dir_all(&dir).map_err(io(&dir))?;
                 for t in 0..c.frames {

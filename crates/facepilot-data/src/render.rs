@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::face::{Expression, Identity};
+use crate::face::{Beard, BeardStyle, Expression, Identity};
 use crate::rng::Rng;
 
 /// Lighting of a clip.
@@ -197,13 +197,11 @@ impl Scene {
                 c = mix(c, [1.0, 0.72, 0.68], 0.5 * e.puff * (1.0 - d / 0.32)); // round, flushed cheeks
             }
         }
-        // Beard on the lower face.
-        if id.beard {
-            // Jaw and chin, fading in below the cheeks; the lips stay bare.
-            let around_mouth = (fu / (id.mouth_w * 1.25)).powi(2) + ((fv - id.mouth_y) / 0.09).powi(2) < 1.0;
-            let k = smoothstep(id.mouth_y - 0.2, id.mouth_y - 0.02, fv) * smoothstep(0.9, 0.7, r2.sqrt() * 0.0 + 0.7);
-            if !around_mouth && k > 0.0 {
-                c = mix(c, id.hair, 0.7 * k);
+        // Beard: over the lips' surroundings, the jaw and the chin; the lips are drawn over it.
+        if let Some(b) = &id.beard {
+            let k = beard_cover(b, id, fu / w, fu, fv, u, v);
+            if k > 0.0 {
+                c = mix(c, b.tone, k);
             }
         }
         // Nose: a shaded ridge and nostrils.
@@ -341,6 +339,31 @@ impl Scene {
     }
 }
 
+/// How much of the skin a beard hides at feature coordinates (fu, fv), 0–1; `nu` is fu over the
+/// face's half width there (±1 at the outline, so a beard follows a puffed cheek outwards).
+fn beard_cover(b: &Beard, id: &Identity, nu: f32, fu: f32, fv: f32, u: f32, v: f32) -> f32 {
+    // The upper edge: just above the upper lip in the middle, rising along the cheeks to the
+    // sideburns at the outline; the cheeks under the eyes stay bare.
+    let top = id.mouth_y - 0.07 - 0.34 * nu * nu;
+    let mut k = smoothstep(top, top + 0.06, fv);
+    if b.style == BeardStyle::Goatee {
+        // Moustache and chin: only around the mouth.
+        k *= 1.0 - smoothstep(id.mouth_w * 1.0, id.mouth_w * 1.25, fu.abs());
+    }
+    // Hair is not flat: a grain about a pixel wide at the sizes we train on.
+    let grain = hash2((u * 45.0).floor() as i32, (v * 45.0).floor() as i32);
+    (k * b.density * (0.7 + 0.6 * grain)).min(1.0)
+}
+
+/// A repeatable pseudo-random value in 0–1 for an integer cell.
+fn hash2(x: i32, y: i32) -> f32 {
+    let mut h = (x as u32).wrapping_mul(0x9E37_79B1) ^ (y as u32).wrapping_mul(0x85EB_CA77);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x2C1B_3C6D);
+    h ^= h >> 12;
+    (h & 0xFFFF) as f32 / 65535.0
+}
+
 fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
     [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
 }
@@ -406,7 +429,7 @@ mod tests {
     fn a_lip_bite_shows_teeth_on_the_lip_and_a_smile_parts_the_lips() {
         for seed in 0..20 {
             let mut scene = Scene::new(Identity::new(seed), &mut Rng::new(seed));
-            scene.identity.beard = false; // a grey beard reads as teeth here
+            scene.identity.beard = None; // a grey beard reads as teeth here
             assert_eq!(mouth_column(&scene, &face("neutral")), (0, 0), "seed {seed}");
             let (teeth, inside) = mouth_column(&scene, &face("lip_bite"));
             assert!(teeth >= 30 && inside == 0, "seed {seed}: lip bite {teeth} {inside}");
@@ -434,6 +457,32 @@ mod tests {
             };
             assert!(darkest(&face("smile")) < 0.8, "seed {seed}");
             assert!(darkest(&face("lip_bite")) > 0.99, "seed {seed}");
+        }
+    }
+
+    #[test]
+    fn a_beard_grows_on_the_jaw_chin_and_lip_and_leaves_the_cheeks_and_outline_alone() {
+        for seed in 0..10 {
+            for style in [BeardStyle::Stubble, BeardStyle::Full, BeardStyle::Goatee] {
+                let mut scene = Scene::new(Identity::new(seed), &mut Rng::new(seed));
+                let shaven = scene.clone();
+                let b = Beard { style, density: 0.8, tone: [0.1, 0.08, 0.06] };
+                scene.identity.beard = Some(b);
+                let id = &scene.identity;
+                let at = |nu: f32, v: f32| beard_cover(&b, id, nu, nu * id.face_w, v, nu * id.face_w, v);
+                assert!(at(0.0, 0.85) > 0.3, "seed {seed} {style:?}: chin");
+                assert!(at(0.0, id.mouth_y - 0.06) > 0.0, "seed {seed} {style:?}: moustache");
+                assert_eq!(at(0.5, id.eye_y + 0.2), 0.0, "seed {seed} {style:?}: cheek under the eye");
+                let jaw = at(0.85, 0.6);
+                assert_eq!(jaw > 0.3, style != BeardStyle::Goatee, "seed {seed} {style:?}: jaw {jaw}");
+                // A beard is on the face, never a wider face: the outline is the shaven one.
+                for e in [face("neutral"), face("puff_cheeks")] {
+                    for k in 0..200 {
+                        let (u, v) = (-1.0 + k as f32 * 0.01, 0.3 + (k % 7) as f32 * 0.1);
+                        assert_eq!(scene.shade(u, v, &e).is_some(), shaven.shade(u, v, &e).is_some());
+                    }
+                }
+            }
         }
     }
 }

@@ -8,8 +8,16 @@ use facepilot_data::generate::{GenConfig, generate};
 use facepilot_data::split;
 
 fn make_set(dir: &Path, subjects: usize, frames: usize) {
-    let c =
-        GenConfig { out: dir.to_path_buf(), subjects, first_subject: 0, clips_per_class: 1, frames, size: 32, seed: 3 };
+    let c = GenConfig {
+        out: dir.to_path_buf(),
+        subjects,
+        first_subject: 0,
+        clips_per_class: 1,
+        frames,
+        size: 32,
+        seed: 3,
+        beards: None,
+    };
     generate(&c, |_, _| {}).unwrap();
 }
 

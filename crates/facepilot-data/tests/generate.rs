@@ -31,6 +31,7 @@ fn the_same_seed_gives_the_same_bytes_and_another_seed_does_not() {
             frames: 4,
             size: 32,
             seed,
+            beards: None,
         };
         assert_eq!(generate(&c, |_, _| {}).unwrap(), 22);
     }

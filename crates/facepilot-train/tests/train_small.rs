@@ -17,6 +17,7 @@ fn a_short_training_run_rises_well_above_chance() {
             frames: 12,
             size: 48,
             seed,
+            beards: None,
         };
         generate(&c, |_, _| {}).unwrap();
         c.out

@@ -34,6 +34,7 @@ fn evaluate_unseen() -> Evaluation {
         frames: 16,
         size: config.image_size,
         seed: 4242,
+        beards: None,
     };
     generate(&c, |_, _| {}).unwrap();
     let sampling = Sampling { frames: config.frames, stride: config.frame_stride };
@@ -50,8 +51,8 @@ fn evaluate_unseen() -> Evaluation {
 fn the_shipped_model_keeps_its_accuracy_on_unseen_subjects() {
     let e = evaluate_unseen();
     let report = e.markdown();
-    // Measured on this set: 98.73 % accuracy, lowest recall 94 % (smile, lip_bite), neutral
-    // taken for a gesture 0 %.
+    // Measured on this set: 98.91 % accuracy, lowest recall 94 % (lip_bite), neutral taken for
+    // a gesture 0 %.
     assert!(e.accuracy >= 0.97, "accuracy {:.4}\n{report}", e.accuracy);
     assert!(e.min_recall.1 >= 0.88, "recall of {} is {:.3}\n{report}", e.min_recall.0, e.min_recall.1);
     assert!(e.neutral_as_gesture.unwrap() <= 0.04, "neutral taken for a gesture\n{report}");

@@ -32,6 +32,9 @@ pub struct GenArgs {
     /// Seed: the same seed gives the same bytes.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Fraction of the subjects with a beard, 0–1 (default: about a third, as drawn per identity).
+    #[arg(long)]
+    beards: Option<f32>,
     /// Also write a contact sheet (one clip per class, frames around the apex) to this PNG.
     #[arg(long)]
     contact_sheet: Option<PathBuf>,
@@ -46,6 +49,9 @@ pub fn run(a: GenArgs) -> Result<()> {
         a.frames >= 1 && a.subjects >= 1 && a.clips_per_class >= 1,
         "--frames, --subjects and --clips-per-class must be at least 1"
     );
+    if let Some(b) = a.beards {
+        anyhow::ensure!((0.0..=1.0).contains(&b), "--beards must be a fraction from 0 to 1, not {b}");
+    }
     if let Some(p) = &a.contact_sheet {
         contact_sheet(a.first_subject, a.seed, 8, a.frames.max(16), a.size)
             .save(p)
@@ -58,6 +64,7 @@ pub fn run(a: GenArgs) -> Result<()> {
         clips_per_class: a.clips_per_class,
         frames: a.frames,
         size: a.size,
+        beards: a.beards,
         seed: a.seed,
     };
     let quiet = a.common.quiet || a.common.json;

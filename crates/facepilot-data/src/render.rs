@@ -340,7 +340,8 @@ impl Scene {
 }
 
 /// How much of the skin a beard hides at feature coordinates (fu, fv), 0–1; `nu` is fu over the
-/// face's half width there (±1 at the outline, so a beard follows a puffed cheek outwards).
+/// face's half width there (±1 at the outline, so a beard follows a puffed cheek outwards), and
+/// (u, v), the face coordinates, hold its grain still on the face.
 fn beard_cover(b: &Beard, id: &Identity, nu: f32, fu: f32, fv: f32, u: f32, v: f32) -> f32 {
     // The upper edge: just above the upper lip in the middle, rising along the cheeks to the
     // sideburns at the outline; the cheeks under the eyes stay bare.

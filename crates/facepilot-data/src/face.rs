@@ -76,10 +76,6 @@ fn mix(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
     [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
 }
 
-fn scale3(a: [f32; 3], k: f32) -> [f32; 3] {
-    [a[0] * k, a[1] * k, a[2] * k]
-}
-
 impl Identity {
     /// Draws an identity from a seed; about a third of them have a beard.
     pub fn new(seed: u64) -> Self {
@@ -123,7 +119,7 @@ impl Identity {
                 BeardStyle::Stubble => r.range(0.25, 0.45),
                 _ => r.range(0.55, 0.9),
             };
-            let mut tone = scale3(id.hair, r.range(0.65, 1.0));
+            let mut tone = mix([0.0; 3], id.hair, r.range(0.65, 1.0)); // the hair's, darker
             if r.chance(0.2) {
                 tone = mix(tone, [0.62, 0.62, 0.6], r.range(0.4, 0.8));
             }

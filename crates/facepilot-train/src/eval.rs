@@ -31,6 +31,21 @@ pub struct GroupScore {
     pub clips: usize,
 }
 
+/// A clip the model got wrong.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Mistake {
+    /// The clip's id (its folder name).
+    pub clip_id: String,
+    /// Its subject, where known.
+    pub subject: Option<String>,
+    /// Its class.
+    pub truth: String,
+    /// The class the model chose.
+    pub predicted: String,
+    /// The chosen class's softmax probability, 0–1.
+    pub confidence: f64,
+}
+
 /// An evaluation report.
 #[derive(Debug, Clone, Serialize)]
 pub struct Evaluation {
@@ -54,7 +69,12 @@ pub struct Evaluation {
     pub per_condition: BTreeMap<String, GroupScore>,
     /// The lowest per-class recall and its class.
     pub min_recall: (String, f64),
+    /// Every clip classified wrongly, in the order evaluated: which ones, to look at.
+    pub mistakes: Vec<Mistake>,
 }
+
+/// Wrong clips listed in the Markdown report (all of them are in the JSON).
+const MISTAKES_SHOWN: usize = 40;
 
 fn ratio(a: usize, b: usize) -> f64 {
     if b == 0 { 0.0 } else { a as f64 / b as f64 }
@@ -68,12 +88,24 @@ impl Evaluation {
         let mut subjects: BTreeMap<String, (usize, usize)> = BTreeMap::new();
         let mut conditions: BTreeMap<String, (usize, usize)> = BTreeMap::new();
         let mut correct = 0;
+        let mut mistakes = Vec::new();
         for (&i, row) in idx.iter().zip(logits.chunks_exact(k)) {
             let clip = &set.clips[i];
             let p = argmax(row);
             confusion[clip.label][p] += 1;
             let ok = (p == clip.label) as usize;
             correct += ok;
+            if ok == 0 {
+                let m = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+                let sum: f32 = row.iter().map(|v| (v - m).exp()).sum();
+                mistakes.push(Mistake {
+                    clip_id: clip.clip_id.clone(),
+                    subject: clip.subject.clone(),
+                    truth: set.classes[clip.label].clone(),
+                    predicted: set.classes[p].clone(),
+                    confidence: (1.0 / sum) as f64,
+                });
+            }
             if let Some(s) = &clip.subject {
                 let e = subjects.entry(s.clone()).or_default();
                 e.0 += ok;
@@ -119,6 +151,7 @@ impl Evaluation {
             per_subject: group(subjects),
             per_condition: group(conditions),
             min_recall,
+            mistakes,
         }
     }
 
@@ -153,6 +186,19 @@ impl Evaluation {
                 s.push_str(&format!("; the hardest, {k}: {:.2}% of {} clips", g.accuracy * 100.0, g.clips));
             }
             s.push('\n');
+        }
+        if !self.mistakes.is_empty() {
+            s.push_str("\n| Wrong clip | Subject | True | Predicted | Confidence |\n|---|---|---|---|---:|\n");
+            for m in self.mistakes.iter().take(MISTAKES_SHOWN) {
+                let subject = m.subject.as_deref().unwrap_or("-");
+                s.push_str(&format!(
+                    "| {} | {subject} | {} | {} | {:.2} |\n",
+                    m.clip_id, m.truth, m.predicted, m.confidence
+                ));
+            }
+            if self.mistakes.len() > MISTAKES_SHOWN {
+                s.push_str(&format!("\n… and {} more in report.json\n", self.mistakes.len() - MISTAKES_SHOWN));
+            }
         }
         s
     }
@@ -202,5 +248,11 @@ mod tests {
         assert_eq!(e.min_recall, ("neutral".to_string(), 0.5));
         assert!(e.confusion_csv().starts_with("true\\predicted,neutral,smile\nneutral,1,1\n"));
         assert!(e.markdown().contains("| smile | 0.6667 | 1.0000 | 0.8000 | 2 |"));
+        // The one wrong clip, softmax([0, 1])[1] sure of its wrong answer.
+        assert_eq!(e.mistakes.len(), 1);
+        let m = &e.mistakes[0];
+        assert_eq!((m.truth.as_str(), m.predicted.as_str(), m.subject.as_deref()), ("neutral", "smile", Some("a")));
+        assert!((m.confidence - 1.0 / (1.0 + (-1f64).exp())).abs() < 1e-6);
+        assert!(e.markdown().contains("| Wrong clip | Subject | True | Predicted | Confidence |"));
     }
 }

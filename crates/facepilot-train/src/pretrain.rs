@@ -7,7 +7,6 @@
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::nn::loss::CrossEntropyLossConfig;
 use burn::optim::AdamConfig;
 use facepilot_data::augment::Augment;
 use facepilot_data::preprocess::normalise_into;
@@ -72,7 +71,6 @@ pub fn pretrain_frames(
     let (_, p) = net.proj.dims();
     let k = set.classes.len();
     let mut model = FrameClassifier { net, head: Linear::new(p, k, true, &device) }.train();
-    let ce = CrossEntropyLossConfig::new().init(&device);
     let mut optim = AdamConfig::new().init();
     let neutral = set.classes.iter().position(|c| c == "neutral");
     let s = set.size;
@@ -101,7 +99,7 @@ pub fn pretrain_frames(
             let b = chunk.len();
             let (l, c);
             (model, l, c) =
-                descend(model, &mut optim, &ce, lr, &x, [b, 3, s, s], &y, shards, |m: &FrameClassifier, x| {
+                descend(model, &mut optim, &[], lr, &x, [b, 3, s, s], &y, shards, |m: &FrameClassifier, x| {
                     m.head.forward(m.net.frame_features(x))
                 });
             loss_sum += l;

@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::nn::loss::CrossEntropyLossConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::TensorData;
@@ -51,6 +50,16 @@ pub struct TrainOptions {
     /// Parts each batch is split into, their passes on threads of their own ([`sharded_grads`]).
     #[serde(default = "one_shard")] // runs saved before the option existed had one
     pub shards: usize,
+    /// Weight of `neutral` windows in the clip epochs' cross-entropy, the others' being 1: above 1,
+    /// a gesture taken for neutral costs less than neutral taken for a gesture, as it does live (a
+    /// missed gesture is made again; a command nobody asked for moves the robot). The losses,
+    /// training and validation, are the weighted means.
+    #[serde(default = "unit_weight")] // runs saved before the option existed weighted all alike
+    pub neutral_weight: f32,
+}
+
+fn unit_weight() -> f32 {
+    1.0
 }
 
 fn one_shard() -> usize {
@@ -70,6 +79,7 @@ impl Default for TrainOptions {
             pretrain_epochs: 0,
             idle_windows: 0.0,
             shards: 2,
+            neutral_weight: 1.0,
         }
     }
 }
@@ -217,21 +227,27 @@ pub fn fill_batch(
     (x, labels)
 }
 
-/// Cross-entropy and correct count of logits rows against labels (plain floats).
-pub fn loss_and_correct(logits: &[f32], k: usize, labels: &[i64]) -> (f64, usize) {
-    let mut loss = 0.0;
+/// Cross-entropy of logits rows against labels (plain floats), each row weighted by its class's
+/// weight (`class_weights` empty: all 1): the weighted sum, the sum of the weights and the
+/// correct count.
+pub fn loss_and_correct(logits: &[f32], k: usize, labels: &[i64], class_weights: &[f32]) -> (f64, f64, usize) {
+    let (mut loss, mut weight) = (0.0, 0.0);
     let mut correct = 0;
     for (row, &y) in logits.chunks_exact(k).zip(labels) {
+        let w = class_weights.get(y as usize).copied().unwrap_or(1.0) as f64;
         let m = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
         let lse = m + row.iter().map(|v| (v - m).exp()).sum::<f32>().ln();
-        loss += (lse - row[y as usize]) as f64;
+        loss += w * (lse - row[y as usize]) as f64;
+        weight += w;
         correct += (argmax(row) == y as usize) as usize;
     }
-    (loss, correct)
+    (loss, weight, correct)
 }
 
 /// The gradients of the mean cross-entropy of `forward(model, x)` against `labels` (`x` of shape
-/// `shape`, rows first), with the summed loss and the correct count.
+/// `shape`, rows first), with the summed loss (the rows times their mean) and the correct count.
+/// `class_weights`, one per class or empty for all 1, weight each row by its label's class; the
+/// mean is over the whole batch's weights.
 ///
 /// The batch is split into `shards` parts whose forward and backward passes run on threads of
 /// their own: burn's CPU operations alone keep only about 1.2 of this machine's 2 cores busy.
@@ -241,7 +257,7 @@ pub fn loss_and_correct(logits: &[f32], k: usize, labels: &[i64]) -> (f64, usize
 /// does without SyncBatchNorm); its running statistics are averaged over the shards.
 pub fn sharded_grads<M, const D: usize, F>(
     model: &M,
-    ce: &burn::nn::loss::CrossEntropyLoss,
+    class_weights: &[f32],
     x: &[f32],
     shape: [usize; D],
     labels: &[i64],
@@ -255,6 +271,8 @@ where
     let rows = shape[0].max(1);
     let per = x.len() / rows;
     let chunk = rows.div_ceil(shards.clamp(1, rows));
+    let row_weights: Vec<f32> = labels.iter().map(|&y| class_weights.get(y as usize).copied().unwrap_or(1.0)).collect();
+    let total_weight: f32 = row_weights.iter().sum();
     // The model's own device: autodiff tracking is part of it.
     let device = model.devices().into_iter().next().unwrap_or_else(|| cpu().autodiff());
     let run = |m: M, lo: usize, hi: usize| {
@@ -264,15 +282,18 @@ where
         let xt = Tensor::<D>::from_data(TensorData::new(x[lo * per..hi * per].to_vec(), dims), &device);
         let logits = forward(&m, xt);
         let ys = &labels[lo..hi];
-        let targets = Tensor::<1, Int>::from_data(TensorData::new(ys.to_vec(), [hi - lo]), &device);
-        let loss = ce.forward(logits.clone(), targets).mul_scalar((hi - lo) as f64 / rows as f64);
+        let targets = Tensor::<2, Int>::from_data(TensorData::new(ys.to_vec(), [hi - lo, 1]), &device);
+        let w = Tensor::<2>::from_data(TensorData::new(row_weights[lo..hi].to_vec(), [hi - lo, 1]), &device);
+        // This shard's part of the batch's weighted mean of −log p(label).
+        let picked = burn::tensor::activation::log_softmax(logits.clone(), 1).gather(1, targets);
+        let loss = (picked * w).sum().neg().div_scalar(total_weight as f64);
         let grads = GradientsParams::from_grads(loss.backward(), &m);
         let k = logits.dims()[1];
-        let (l, c) = loss_and_correct(&values(logits.detach()), k, ys);
-        (grads, l, c)
+        let (l, w, c) = loss_and_correct(&values(logits.detach()), k, ys, class_weights);
+        (grads, l, w, c)
     };
     let bounds: Vec<(usize, usize)> = (0..rows).step_by(chunk).map(|lo| (lo, (lo + chunk).min(rows))).collect();
-    let parts: Vec<(GradientsParams, f64, usize)> = std::thread::scope(|scope| {
+    let parts: Vec<(GradientsParams, f64, f64, usize)> = std::thread::scope(|scope| {
         let handles: Vec<_> = bounds[1..]
             .iter()
             .map(|&(lo, hi)| {
@@ -287,13 +308,14 @@ where
         parts
     });
     let mut acc = burn::optim::GradientsAccumulator::<M>::new();
-    let (mut loss, mut correct) = (0.0, 0);
-    for (g, l, c) in parts {
+    let (mut loss, mut weight, mut correct) = (0.0, 0.0, 0);
+    for (g, l, w, c) in parts {
         acc.accumulate(model, g);
         loss += l;
+        weight += w;
         correct += c;
     }
-    (acc.grads(), loss, correct)
+    (acc.grads(), loss * rows as f64 / weight.max(f64::MIN_POSITIVE), correct)
 }
 
 /// One Adam step on [`sharded_grads`]; returns the updated model, the summed loss and the
@@ -302,7 +324,7 @@ where
 pub fn descend<M, const D: usize, F>(
     model: M,
     optim: &mut burn::optim::ModuleOptimizer,
-    ce: &burn::nn::loss::CrossEntropyLoss,
+    class_weights: &[f32],
     lr: f64,
     x: &[f32],
     shape: [usize; D],
@@ -314,7 +336,7 @@ where
     M: Module + Clone + Send,
     F: Fn(&M, Tensor<D>) -> Tensor<2> + Sync,
 {
-    let (grads, loss, correct) = sharded_grads(&model, ce, x, shape, labels, shards, forward);
+    let (grads, loss, correct) = sharded_grads(&model, class_weights, x, shape, labels, shards, forward);
     (optim.step(lr, model, grads), loss, correct)
 }
 
@@ -331,15 +353,16 @@ pub fn predict_windows(net: &FastGba, set: &ClipSet, sampling: Sampling, idx: &[
     out
 }
 
-fn validate(net: &Gba, set: &ClipSet, sampling: Sampling, idx: &[usize], k: usize) -> (f64, f64) {
+/// The validation loss (weighted as in training) and accuracy.
+fn validate(net: &Gba, set: &ClipSet, sampling: Sampling, idx: &[usize], k: usize, weights: &[f32]) -> (f64, f64) {
     if idx.is_empty() {
         return (f64::NAN, f64::NAN);
     }
     let fast = FastGba::new(net);
     let logits = predict_windows(&fast, set, sampling, idx, 16);
     let labels: Vec<i64> = idx.iter().map(|&i| set.clips[i].label as i64).collect();
-    let (loss, correct) = loss_and_correct(&logits, k, &labels);
-    (loss / idx.len() as f64, correct as f64 / idx.len() as f64)
+    let (loss, weight, correct) = loss_and_correct(&logits, k, &labels, weights);
+    (loss / weight, correct as f64 / idx.len() as f64)
 }
 
 fn write_metrics(path: &Path, history: &[EpochRecord]) -> Result<()> {
@@ -412,6 +435,23 @@ pub struct RunData<'a> {
     pub val_set: &'a ClipSet,
     /// Indices of the validation clips in `val_set`.
     pub val: &'a [usize],
+}
+
+/// The clip epochs' class weights: `neutral` weighted `neutral_weight` times the rest (empty when
+/// all are alike).
+fn class_weights(classes: &[String], neutral_weight: f32) -> Result<Vec<f32>> {
+    if !(neutral_weight.is_finite() && neutral_weight > 0.0) {
+        return Err(TrainError::Options(format!("--neutral-weight must be above 0, not {neutral_weight}")));
+    }
+    if neutral_weight == 1.0 {
+        return Ok(Vec::new());
+    }
+    let Some(n) = classes.iter().position(|c| c == "neutral") else {
+        return Err(TrainError::Options("--neutral-weight needs a neutral class among the classes".into()));
+    };
+    let mut w = vec![1.0; classes.len()];
+    w[n] = neutral_weight;
+    Ok(w)
 }
 
 /// Trains `config` on `data.train`, validating on `data.val` after every epoch.
@@ -492,7 +532,14 @@ pub fn train_run(
         best = Gba::load(&files.best(), &cpu())?.1;
     }
 
-    let ce = CrossEntropyLossConfig::new().init(&device);
+    let weights = class_weights(&set.classes, opts.neutral_weight)?;
+    // A resumed run whose loss now weighs neutral otherwise measured its best with another
+    // yardstick: measure that checkpoint again with this one, so early stopping compares like
+    // with like.
+    if state.best_epoch > 0 && state.options.neutral_weight != opts.neutral_weight && !val.is_empty() {
+        state.best_val_loss = validate(&best, val_set, sampling, val, k, &weights).0;
+        state.options.neutral_weight = opts.neutral_weight;
+    }
     let mut optim = AdamConfig::new().init();
     let steps = if opts.steps_per_epoch > 0 { opts.steps_per_epoch } else { train.len().div_ceil(opts.batch) };
     let started = Instant::now();
@@ -524,7 +571,7 @@ pub fn train_run(
             let b = idx.len();
             let shape = [b, sampling.frames, 3, s, s];
             let (l, c);
-            (model, l, c) = descend(model, &mut optim, &ce, lr, &x, shape, &y, opts.shards, |m: &Gba, x| m.forward(x));
+            (model, l, c) = descend(model, &mut optim, &weights, lr, &x, shape, &y, opts.shards, |m: &Gba, x| m.forward(x));
             loss_sum += l;
             correct += c;
             seen += b;
@@ -541,7 +588,7 @@ pub fn train_run(
         let (val_loss, val_acc) = if val.is_empty() {
             (loss_sum / seen as f64, f64::NAN)
         } else {
-            validate(&snapshot, val_set, sampling, val, k)
+            validate(&snapshot, val_set, sampling, val, k, &weights)
         };
         let record = EpochRecord {
             epoch,
@@ -578,33 +625,69 @@ pub fn train_run(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use burn::nn::loss::CrossEntropyLossConfig;
     use facepilot_model::linear::Linear;
 
-    /// The gradients of a batch split over threads are those of the whole batch, however it is
-    /// split (a model without BatchNorm, whose shards see the same function).
     #[test]
-    fn sharded_gradients_are_the_whole_batch_gradient() {
+    fn the_neutral_weight_needs_a_neutral_class_and_a_positive_value() {
+        let classes: Vec<String> = ["smile", "neutral", "wink"].map(String::from).to_vec();
+        assert_eq!(class_weights(&classes, 2.5).unwrap(), vec![1.0, 2.5, 1.0]);
+        assert!(class_weights(&classes, 1.0).unwrap().is_empty());
+        for bad in [0.0, -1.0, f32::NAN] {
+            let e = class_weights(&classes, bad).unwrap_err().to_string();
+            assert!(e.contains("--neutral-weight must be above 0"), "{e}");
+        }
+        let e = class_weights(&classes[..1], 2.0).unwrap_err().to_string();
+        assert!(e.contains("needs a neutral class"), "{e}");
+    }
+
+    /// The gradients of a batch split over threads are those of the whole batch, however it is
+    /// split (a model without BatchNorm, whose shards see the same function), with class weights
+    /// or without; without, they are burn's cross-entropy's.
+    #[test]
+    fn sharded_gradients_are_the_whole_batch_gradient_weighted_or_not() {
         let device = cpu().autodiff();
         let model = Linear::new(6, 4, true, &device);
-        let ce = CrossEntropyLossConfig::new().init(&device);
         let rows = 7;
         let x: Vec<f32> = (0..rows * 6).map(|i| ((i * 37 % 11) as f32 - 5.0) / 4.0).collect();
         let labels: Vec<i64> = (0..rows as i64).map(|i| i % 4).collect();
-        let grads = |shards| {
+        let grads = |weights: &[f32], shards| {
             let (g, loss, correct) =
-                sharded_grads(&model, &ce, &x, [rows, 6], &labels, shards, |m: &Linear, x| m.forward(x));
+                sharded_grads(&model, weights, &x, [rows, 6], &labels, shards, |m: &Linear, x| m.forward(x));
             let w: Tensor<2> = g.get(model.weight.id).expect("a weight gradient");
             let b: Tensor<1> = g.get(model.bias.as_ref().unwrap().id).expect("a bias gradient");
             (values(w), values(b), loss, correct)
         };
-        let whole = grads(1);
-        assert!(whole.0.iter().any(|v| v.abs() > 1e-3), "a gradient to compare: {:?}", whole.0);
-        for shards in [2, 3, 7, 20] {
-            let split = grads(shards);
-            for (a, b) in whole.0.iter().chain(&whole.1).zip(split.0.iter().chain(&split.1)) {
-                assert!((a - b).abs() < 1e-5, "{shards} shards: {a} vs {b}");
+        // Unweighted, the loss is burn's cross-entropy (its mean over the rows).
+        let plain = grads(&[], 1);
+        let logits = model.forward(Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, 6]), &device));
+        let targets = Tensor::<1, Int>::from_data(TensorData::new(labels.clone(), [rows]), &device);
+        let burn_ce = CrossEntropyLossConfig::new().init(&device).forward(logits, targets);
+        let burn_w: Tensor<2> = GradientsParams::from_grads(burn_ce.backward(), &model).get(model.weight.id).unwrap();
+        for (a, b) in plain.0.iter().zip(values(burn_w)) {
+            assert!((a - b).abs() < 1e-5, "ours {a} vs burn's {b}");
+        }
+        // Weights of 1 are no weights; a heavier class changes the gradient.
+        let ones = grads(&[1.0; 4], 1);
+        assert!(plain.0.iter().zip(&ones.0).all(|(a, b)| (a - b).abs() < 1e-6));
+        let heavy: &[f32] = &[3.0, 1.0, 1.0, 1.0];
+        let weighted = grads(heavy, 1);
+        assert!(plain.0.iter().zip(&weighted.0).any(|(a, b)| (a - b).abs() > 1e-3), "class 0 weighs more");
+        // The loss reported is the rows times the weighted mean.
+        let out = values(model.forward(Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, 6]), &device)));
+        let (l, w, _) = loss_and_correct(&out, 4, &labels, heavy);
+        assert!((w - 11.0).abs() < 1e-9, "two rows of class 0 at 3, five at 1: {w}");
+        assert!((weighted.2 - l * rows as f64 / w).abs() < 1e-4 && (weighted.2 - plain.2).abs() > 1e-3);
+        for weights in [&[][..], heavy] {
+            let whole = grads(weights, 1);
+            assert!(whole.0.iter().any(|v| v.abs() > 1e-3), "a gradient to compare: {:?}", whole.0);
+            for shards in [2, 3, 7, 20] {
+                let split = grads(weights, shards);
+                for (a, b) in whole.0.iter().chain(&whole.1).zip(split.0.iter().chain(&split.1)) {
+                    assert!((a - b).abs() < 1e-5, "{shards} shards, weights {weights:?}: {a} vs {b}");
+                }
+                assert!((whole.2 - split.2).abs() < 1e-4 && whole.3 == split.3, "{shards} shards: loss, correct");
             }
-            assert!((whole.2 - split.2).abs() < 1e-4 && whole.3 == split.3, "{shards} shards: loss, correct");
         }
     }
 }

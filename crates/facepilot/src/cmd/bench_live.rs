@@ -5,7 +5,6 @@ use std::time::Instant;
 
 use anyhow::Result;
 use burn::module::Module;
-use burn::nn::loss::CrossEntropyLossConfig;
 use burn::optim::AdamConfig;
 use burn::prelude::*;
 use clap::Args;
@@ -191,7 +190,6 @@ pub fn train(b: TrainBench, common: &Common) -> Result<()> {
     ] {
         let config = GbaConfig::new().with_width(width).with_image_size(size);
         let mut model = Gba::new(&config, &device)?.train();
-        let ce = CrossEntropyLossConfig::new().init(&device);
         let mut optim = AdamConfig::new().init();
         let n = batch * 8 * 3 * size * size;
         let mut times = Vec::new();
@@ -200,7 +198,7 @@ pub fn train(b: TrainBench, common: &Common) -> Result<()> {
             let x = vec![0.1f32; n];
             let y = vec![1i64; batch];
             (model, _, _) =
-                descend(model, &mut optim, &ce, 1e-3, &x, [batch, 8, 3, size, size], &y, shards, |m: &Gba, x| {
+                descend(model, &mut optim, &[], 1e-3, &x, [batch, 8, 3, size, size], &y, shards, |m: &Gba, x| {
                     m.forward(x)
                 });
             if i > 0 {

@@ -95,6 +95,10 @@ pub struct TrainArgs {
     /// (burn's CPU operations alone keep only about 1.2 cores busy); 1 = the whole batch at once.
     #[arg(long, default_value_t = 2)]
     shards: usize,
+    /// Weight of neutral windows in the loss, the gestures' being 1: above 1 the model says a
+    /// gesture only when surer of it (fewer commands at rest, at some cost in missed gestures).
+    #[arg(long, default_value_t = 1.0)]
+    neutral_weight: f32,
     #[command(flatten)]
     common: Common,
 }
@@ -217,6 +221,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         steps_per_epoch: a.steps_per_epoch,
         pretrain_epochs: if a.resume { 0 } else { a.pretrain_epochs },
         idle_windows: a.idle_windows,
+        neutral_weight: a.neutral_weight,
         shards: a.shards.max(1),
     };
     let kind = match a.split {

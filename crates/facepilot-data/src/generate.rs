@@ -28,6 +28,8 @@ pub struct GenConfig {
     pub seed: u64,
     /// The fraction of subjects with a beard, if not the usual one (`face::BEARD_CHANCE`).
     pub beards: Option<f32>,
+    /// Only these classes (DESIGN §2 names), if not all; a clip is the same as in a full set.
+    pub classes: Option<Vec<String>>,
 }
 
 /// A failure writing the data set.
@@ -49,6 +51,9 @@ pub enum GenError {
         /// Why.
         message: String,
     },
+    /// `classes` names something that is not a class.
+    #[error("{0}")]
+    Class(String),
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> GenError + '_ {
@@ -57,8 +62,23 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> GenError + '_ {
 
 /// Writes the data set; `progress(done, total)` is called after each clip.
 pub fn generate(c: &GenConfig, mut progress: impl FnMut(usize, usize)) -> Result<usize, GenError> {
+    let chosen: Vec<(usize, &str)> = match &c.classes {
+        None => CLASSES.iter().copied().enumerate().collect(),
+        Some(names) => {
+            let mut chosen = Vec::new();
+            for n in names {
+                let Some(i) = CLASSES.iter().position(|c| c == n) else {
+                    return Err(GenError::Class(format!("{n:?} is not a class (the classes: {})", CLASSES.join(", "))));
+                };
+                chosen.push((i, CLASSES[i]));
+            }
+            chosen.sort();
+            chosen.dedup();
+            chosen
+        }
+    };
     std::fs::create_dir_all(&c.out).map_err(io(&c.out))?;
-    let total = c.subjects * CLASSES.len() * c.clips_per_class;
+    let total = c.subjects * chosen.len() * c.clips_per_class;
     let subjects_path = c.out.join("subjects.csv");
     let meta_path = c.out.join("clips.jsonl");
     let mut subjects = std::io::BufWriter::new(std::fs::File::create(&subjects_path).map_err(io(&subjects_path))?);
@@ -67,7 +87,7 @@ pub fn generate(c: &GenConfig, mut progress: impl FnMut(usize, usize)) -> Result
     let mut done = 0;
     for s in 0..c.subjects as u64 {
         let subject = c.first_subject + s;
-        for (class, name) in CLASSES.iter().enumerate() {
+        for &(class, name) in &chosen {
             for k in 0..c.clips_per_class as u64 {
                 let clip_id = format!("s{subject:04}_{name}_{k:03}");
                 let mut spec = ClipSpec::new(class, subject, c.frames, c.seed, k);

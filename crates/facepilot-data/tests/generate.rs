@@ -32,6 +32,7 @@ fn the_same_seed_gives_the_same_bytes_and_another_seed_does_not() {
             size: 32,
             seed,
             beards: None,
+            classes: None,
         };
         assert_eq!(generate(&c, |_, _| {}).unwrap(), 22);
     }
@@ -41,4 +42,33 @@ fn the_same_seed_gives_the_same_bytes_and_another_seed_does_not() {
     assert_ne!(a, c);
     assert!(a.iter().any(|(p, _)| p == "subjects.csv"));
     assert!(a.iter().any(|(p, _)| p.starts_with("blink_left/s0001_blink_left_000/003.png")));
+}
+
+#[test]
+fn a_class_subset_holds_the_same_clips_as_the_full_set_and_a_wrong_name_is_an_error() {
+    let (full, some) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let config = |out: &std::path::Path, classes: Option<Vec<String>>| GenConfig {
+        out: out.to_path_buf(),
+        subjects: 2,
+        first_subject: 40,
+        clips_per_class: 1,
+        frames: 3,
+        size: 32,
+        seed: 5,
+        beards: None,
+        classes,
+    };
+    generate(&config(full.path(), None), |_, _| {}).unwrap();
+    let wanted = Some(vec!["wink".to_string(), "neutral".to_string()]);
+    assert_eq!(generate(&config(some.path(), wanted), |_, _| {}).unwrap(), 4);
+    let (a, b) = (files(full.path()), files(some.path()));
+    let pngs: Vec<_> = b.iter().filter(|(p, _)| p.ends_with(".png")).collect();
+    assert_eq!(pngs.len(), 2 * 2 * 3);
+    for f in pngs {
+        assert!(f.0.starts_with("neutral/") || f.0.starts_with("wink/"), "{}", f.0);
+        assert!(a.contains(f), "{} differs from the full set's", f.0);
+    }
+    let bad = tempfile::tempdir().unwrap();
+    let e = generate(&config(bad.path(), Some(vec!["grin".into()])), |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("\"grin\" is not a class") && e.contains("neutral"), "{e}");
 }

@@ -18,6 +18,7 @@ fn a_short_training_run_rises_well_above_chance() {
             size: 48,
             seed,
             beards: None,
+            classes: None,
         };
         generate(&c, |_, _| {}).unwrap();
         c.out

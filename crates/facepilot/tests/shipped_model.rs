@@ -35,6 +35,7 @@ fn evaluate_unseen() -> Evaluation {
         size: config.image_size,
         seed: 4242,
         beards: None,
+        classes: None,
     };
     generate(&c, |_, _| {}).unwrap();
     let sampling = Sampling { frames: config.frames, stride: config.frame_stride };

@@ -35,6 +35,10 @@ pub struct GenArgs {
     /// Fraction of the subjects with a beard, 0–1 (default: about a third, as drawn per identity).
     #[arg(long)]
     beards: Option<f32>,
+    /// Only these classes (comma-separated), e.g. `neutral` for more resting faces; each clip is
+    /// the one a full set with the same seed would have.
+    #[arg(long, value_delimiter = ',')]
+    classes: Option<Vec<String>>,
     /// Also write a contact sheet (one clip per class, frames around the apex) to this PNG.
     #[arg(long)]
     contact_sheet: Option<PathBuf>,
@@ -65,6 +69,7 @@ pub fn run(a: GenArgs) -> Result<()> {
         frames: a.frames,
         size: a.size,
         beards: a.beards,
+        classes: a.classes.clone(),
         seed: a.seed,
     };
     let quiet = a.common.quiet || a.common.json;

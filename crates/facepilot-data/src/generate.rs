@@ -90,10 +90,7 @@ pub fn generate(c: &GenConfig, mut progress: impl FnMut(usize, usize)) -> Result
         for &(class, name) in &chosen {
             for k in 0..c.clips_per_class as u64 {
                 let clip_id = format!("s{subject:04}_{name}_{k:03}");
-                let mut spec = ClipSpec::new(class, subject, c.frames, c.seed, k);
-                if let Some(p) = c.beards {
-                    spec.scene.identity = Identity::with_beard_chance(subject, p);
-                }
+                let spec = clip_spec(class, subject, c.frames, c.seed, k, c.beards);
                 let dir = c.out.join(name).join(&clip_id);
                 std::fs::create_dir_all(&dir).map_err(io(&dir))?;
                 for t in 0..c.frames {
@@ -117,11 +114,28 @@ pub fn generate(c: &GenConfig, mut progress: impl FnMut(usize, usize)) -> Result
     Ok(done)
 }
 
-/// A contact sheet: for each class, `frames` frames of one clip side by side (rows = classes).
-pub fn contact_sheet(subject: u64, seed: u64, frames: usize, clip_frames: usize, size: usize) -> image::RgbImage {
+/// The clip `k` of `class` for `subject`, its face bearded at the chance `beards` if given.
+fn clip_spec(class: usize, subject: u64, frames: usize, seed: u64, k: u64, beards: Option<f32>) -> ClipSpec {
+    let mut spec = ClipSpec::new(class, subject, frames, seed, k);
+    if let Some(p) = beards {
+        spec.scene.identity = Identity::with_beard_chance(subject, p);
+    }
+    spec
+}
+
+/// A contact sheet: for each class, `frames` frames of one clip side by side (rows = classes),
+/// the faces bearded at the chance `beards` if given (as `gen --beards`).
+pub fn contact_sheet(
+    subject: u64,
+    seed: u64,
+    frames: usize,
+    clip_frames: usize,
+    size: usize,
+    beards: Option<f32>,
+) -> image::RgbImage {
     let mut sheet = image::RgbImage::new((frames * size) as u32, (CLASSES.len() * size) as u32);
     for (class, _) in CLASSES.iter().enumerate() {
-        let spec = ClipSpec::new(class, subject + class as u64, clip_frames, seed, 0);
+        let spec = clip_spec(class, subject + class as u64, clip_frames, seed, 0, beards);
         // Frames spread over the gesture, centred on its apex.
         let apex = spec.timing.apex();
         for j in 0..frames {

@@ -1,6 +1,6 @@
 //! `gen` determinism and layout.
 
-use facepilot_data::generate::{GenConfig, generate};
+use facepilot_data::generate::{GenConfig, contact_sheet, generate};
 
 fn files(dir: &std::path::Path) -> Vec<(String, Vec<u8>)> {
     let mut out = Vec::new();
@@ -71,4 +71,20 @@ fn a_class_subset_holds_the_same_clips_as_the_full_set_and_a_wrong_name_is_an_er
     let bad = tempfile::tempdir().unwrap();
     let e = generate(&config(bad.path(), Some(vec!["grin".into()])), |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("\"grin\" is not a class") && e.contains("neutral"), "{e}");
+}
+
+#[test]
+fn the_contact_sheet_follows_the_beard_chance() {
+    let size = 48;
+    let (bare, bearded) = (contact_sheet(10, 1, 4, 16, size, Some(0.0)), contact_sheet(10, 1, 4, 16, size, Some(1.0)));
+    let usual = contact_sheet(10, 1, 4, 16, size, None);
+    assert_eq!(bare.dimensions(), (4 * size as u32, 11 * size as u32));
+    let row = |img: &image::RgbImage, r: u32| -> Vec<u8> {
+        (r * size as u32..(r + 1) * size as u32).flat_map(|y| (0..img.width()).flat_map(move |x| img.get_pixel(x, y).0)).collect()
+    };
+    for r in 0..11 {
+        // Every row's face is bare in one and bearded in the other; the usual chance matches one.
+        assert_ne!(row(&bare, r), row(&bearded, r), "row {r}");
+        assert!(row(&usual, r) == row(&bare, r) || row(&usual, r) == row(&bearded, r), "row {r}");
+    }
 }

@@ -57,7 +57,7 @@ pub fn run(a: GenArgs) -> Result<()> {
         anyhow::ensure!((0.0..=1.0).contains(&b), "--beards must be a fraction from 0 to 1, not {b}");
     }
     if let Some(p) = &a.contact_sheet {
-        contact_sheet(a.first_subject, a.seed, 8, a.frames.max(16), a.size)
+        contact_sheet(a.first_subject, a.seed, 8, a.frames.max(16), a.size, a.beards)
             .save(p)
             .with_context(|| format!("writing {}", p.display()))?;
     }

@@ -80,7 +80,9 @@ fn the_contact_sheet_follows_the_beard_chance() {
     let usual = contact_sheet(10, 1, 4, 16, size, None);
     assert_eq!(bare.dimensions(), (4 * size as u32, 11 * size as u32));
     let row = |img: &image::RgbImage, r: u32| -> Vec<u8> {
-        (r * size as u32..(r + 1) * size as u32).flat_map(|y| (0..img.width()).flat_map(move |x| img.get_pixel(x, y).0)).collect()
+        (r * size as u32..(r + 1) * size as u32)
+            .flat_map(|y| (0..img.width()).flat_map(move |x| img.get_pixel(x, y).0))
+            .collect()
     };
     for r in 0..11 {
         // Every row's face is bare in one and bearded in the other; the usual chance matches one.

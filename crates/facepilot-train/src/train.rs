@@ -571,7 +571,8 @@ pub fn train_run(
             let b = idx.len();
             let shape = [b, sampling.frames, 3, s, s];
             let (l, c);
-            (model, l, c) = descend(model, &mut optim, &weights, lr, &x, shape, &y, opts.shards, |m: &Gba, x| m.forward(x));
+            (model, l, c) =
+                descend(model, &mut optim, &weights, lr, &x, shape, &y, opts.shards, |m: &Gba, x| m.forward(x));
             loss_sum += l;
             correct += c;
             seen += b;

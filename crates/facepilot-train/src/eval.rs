@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use facepilot_model::infer::argmax;
+use facepilot_model::infer::{argmax, softmax_row};
 use serde::Serialize;
 
 use crate::clips::ClipSet;
@@ -96,14 +96,12 @@ impl Evaluation {
             let ok = (p == clip.label) as usize;
             correct += ok;
             if ok == 0 {
-                let m = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
-                let sum: f32 = row.iter().map(|v| (v - m).exp()).sum();
                 mistakes.push(Mistake {
                     clip_id: clip.clip_id.clone(),
                     subject: clip.subject.clone(),
                     truth: set.classes[clip.label].clone(),
                     predicted: set.classes[p].clone(),
-                    confidence: (1.0 / sum) as f64,
+                    confidence: softmax_row(row)[p] as f64,
                 });
             }
             if let Some(s) = &clip.subject {

@@ -227,6 +227,11 @@ pub fn fill_batch(
     (x, labels)
 }
 
+/// The weight of a row labelled `y` (`class_weights` empty: 1).
+fn row_weight(class_weights: &[f32], y: i64) -> f32 {
+    class_weights.get(y as usize).copied().unwrap_or(1.0)
+}
+
 /// Cross-entropy of logits rows against labels (plain floats), each row weighted by its class's
 /// weight (`class_weights` empty: all 1): the weighted sum, the sum of the weights and the
 /// correct count.
@@ -234,7 +239,7 @@ pub fn loss_and_correct(logits: &[f32], k: usize, labels: &[i64], class_weights:
     let (mut loss, mut weight) = (0.0, 0.0);
     let mut correct = 0;
     for (row, &y) in logits.chunks_exact(k).zip(labels) {
-        let w = class_weights.get(y as usize).copied().unwrap_or(1.0) as f64;
+        let w = row_weight(class_weights, y) as f64;
         let m = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
         let lse = m + row.iter().map(|v| (v - m).exp()).sum::<f32>().ln();
         loss += w * (lse - row[y as usize]) as f64;
@@ -271,7 +276,7 @@ where
     let rows = shape[0].max(1);
     let per = x.len() / rows;
     let chunk = rows.div_ceil(shards.clamp(1, rows));
-    let row_weights: Vec<f32> = labels.iter().map(|&y| class_weights.get(y as usize).copied().unwrap_or(1.0)).collect();
+    let row_weights: Vec<f32> = labels.iter().map(|&y| row_weight(class_weights, y)).collect();
     let total_weight: f32 = row_weights.iter().sum();
     // The model's own device: autodiff tracking is part of it.
     let device = model.devices().into_iter().next().unwrap_or_else(|| cpu().autodiff());
@@ -289,11 +294,11 @@ where
         let loss = (picked * w).sum().neg().div_scalar(total_weight as f64);
         let grads = GradientsParams::from_grads(loss.backward(), &m);
         let k = logits.dims()[1];
-        let (l, w, c) = loss_and_correct(&values(logits.detach()), k, ys, class_weights);
-        (grads, l, w, c)
+        let (l, _, c) = loss_and_correct(&values(logits.detach()), k, ys, class_weights);
+        (grads, l, c)
     };
     let bounds: Vec<(usize, usize)> = (0..rows).step_by(chunk).map(|lo| (lo, (lo + chunk).min(rows))).collect();
-    let parts: Vec<(GradientsParams, f64, f64, usize)> = std::thread::scope(|scope| {
+    let parts: Vec<(GradientsParams, f64, usize)> = std::thread::scope(|scope| {
         let handles: Vec<_> = bounds[1..]
             .iter()
             .map(|&(lo, hi)| {
@@ -308,14 +313,13 @@ where
         parts
     });
     let mut acc = burn::optim::GradientsAccumulator::<M>::new();
-    let (mut loss, mut weight, mut correct) = (0.0, 0.0, 0);
-    for (g, l, w, c) in parts {
+    let (mut loss, mut correct) = (0.0, 0);
+    for (g, l, c) in parts {
         acc.accumulate(model, g);
         loss += l;
-        weight += w;
         correct += c;
     }
-    (acc.grads(), loss * rows as f64 / weight.max(f64::MIN_POSITIVE), correct)
+    (acc.grads(), loss * rows as f64 / (total_weight as f64).max(f64::MIN_POSITIVE), correct)
 }
 
 /// One Adam step on [`sharded_grads`]; returns the updated model, the summed loss and the

@@ -314,10 +314,8 @@ impl Scene {
                 } else if bite > 0.15 && dv >= teeth_end && dv < lower_top {
                     c = scale(id.lips, 0.45); // the shadow the teeth cast on the lip
                 } else if gap > 0.004 && dv > top && dv < gap * 0.65 {
-                    // The open mouth: upper teeth, then the dark inside. Lips barely parted (talking)
-                    // show a sliver of teeth over the dark; a smile's pulled-up lip shows more of them.
-                    let teeth = (gap * (0.2 + 0.5 * e.smile.clamp(0.0, 1.0))).min(0.03);
-                    c = if dv < top + teeth { [0.92, 0.9, 0.85] } else { [0.25, 0.05, 0.06] };
+                    // The open mouth: upper teeth, then the dark inside.
+                    c = if dv < top + 0.03 { [0.92, 0.9, 0.85] } else { [0.25, 0.05, 0.06] };
                 } else if dv >= lower_top && dv < lower_end {
                     c = if bite > 0.15 { scale(id.lips, 0.8) } else { id.lips }; // lower lip
                 }
@@ -440,26 +438,6 @@ mod tests {
             assert!(teeth > 0 && inside > 0, "seed {seed}: smile {teeth} {inside}");
             let (_, inside) = mouth_column(&scene, &face("mouth_open"));
             assert!(inside >= 30, "seed {seed}: mouth open {inside}");
-        }
-    }
-
-    #[test]
-    fn talking_parts_the_lips_on_the_dark_inside_not_on_teeth() {
-        // A resting face talks with the lips a little apart (neutral's 0.08–0.3 of a full opening):
-        // what shows is mostly the dark inside, never the band of teeth a lip bite or smile shows.
-        for seed in 0..20 {
-            let mut scene = Scene::new(Identity::new(seed), &mut Rng::new(seed));
-            scene.identity.beard = None;
-            for open in [0.15f32, 0.3] {
-                let mut e = Expression::neutral();
-                e.mouth_open = open;
-                let (teeth, inside) = mouth_column(&scene, &e);
-                assert!(inside > 2 * teeth && inside > 0, "seed {seed} open {open}: {teeth} {inside}");
-            }
-            let (smile_teeth, _) = mouth_column(&scene, &face("smile"));
-            let mut e = Expression::neutral();
-            e.mouth_open = 0.22; // the smile's own opening, without the smile
-            assert!(smile_teeth > 2 * mouth_column(&scene, &e).0, "seed {seed}");
         }
     }
 

@@ -121,6 +121,15 @@ pub enum Progress {
         /// Training clips per second so far this epoch.
         clips_per_s: f64,
     },
+    /// A resumed run goes on: where it stood.
+    Resumed {
+        /// Epochs already done.
+        epochs_done: usize,
+        /// The epoch of the best validation loss so far.
+        best_epoch: usize,
+        /// Epochs since that one, which count towards `patience`.
+        bad_epochs: usize,
+    },
     /// An epoch finished (validation included).
     Epoch {
         /// Its figures.
@@ -497,6 +506,31 @@ pub fn train_run(
                     files.last().display()
                 )));
             }
+            // A run with nothing left to do is a mistake in the command, not a run of no epochs.
+            if state.epochs_done >= opts.epochs {
+                return Err(TrainError::Options(format!(
+                    "{}: the run has done {} epochs already; --epochs {} asks for none more (raise it to go on)",
+                    dir.display(),
+                    state.epochs_done,
+                    opts.epochs
+                )));
+            }
+            if state.bad_epochs >= opts.patience.max(1) {
+                return Err(TrainError::Options(format!(
+                    "{}: its last {} epochs did not beat epoch {}'s validation loss, and --patience {} allows \
+                     no more: raise --patience above {} to go on",
+                    dir.display(),
+                    state.bad_epochs,
+                    state.best_epoch,
+                    opts.patience,
+                    state.bad_epochs
+                )));
+            }
+            progress(Progress::Resumed {
+                epochs_done: state.epochs_done,
+                best_epoch: state.best_epoch,
+                bad_epochs: state.bad_epochs,
+            });
             (net.train(), state)
         }
         other => {

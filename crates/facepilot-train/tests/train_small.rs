@@ -1,12 +1,13 @@
 //! A short, real training run on a small generated set: validation accuracy must rise well
-//! above chance. (The shipped model's full recipe is in models/README.md.)
+//! above chance, and `--resume` goes on from where it stopped. (The shipped model's full recipe
+//! is in models/README.md.)
 
 use facepilot_data::generate::{GenConfig, generate};
 use facepilot_model::GbaConfig;
 use facepilot_train::{ClipSet, Init, RunData, TrainOptions, train_run};
 
 #[test]
-fn a_short_training_run_rises_well_above_chance() {
+fn a_short_training_run_rises_well_above_chance_and_resumes_where_it_stopped() {
     let dir = tempfile::tempdir().unwrap();
     let make = |out: &str, subjects, first, seed| {
         let c = GenConfig {
@@ -67,4 +68,31 @@ fn a_short_training_run_rises_well_above_chance() {
     assert_eq!((cfg.frames, cfg.frame_stride, cfg.class_names.clone()), (4, 2, classes));
     let metrics = facepilot_train::train::read_metrics(&run.join("metrics.csv")).unwrap();
     assert_eq!(metrics.len(), out.state.epochs_done);
+
+    // Resuming: a run with nothing left to do is an error naming the option to raise.
+    let data = RunData { set: &set, train: &train, val_set: &val, val: &val_idx };
+    let e = train_run(data, &config, &opts, &run, Init::Resume, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("--epochs 8"), "{e}");
+    // Early stopping counts from the run's best epoch: with 3 epochs since it, patience 3 allows
+    // none more, patience 4 one.
+    let state_path = run.join("state.json");
+    let mut state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&state_path).unwrap()).unwrap();
+    state["bad_epochs"] = 3.into();
+    std::fs::write(&state_path, state.to_string()).unwrap();
+    let more = |patience| TrainOptions { epochs: 10, patience, pretrain_epochs: 0, ..opts.clone() };
+    let data = RunData { set: &set, train: &train, val_set: &val, val: &val_idx };
+    let e = train_run(data, &config, &more(3), &run, Init::Resume, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("--patience 3") && e.contains("above 3"), "{e}");
+    let mut resumed = None;
+    let data = RunData { set: &set, train: &train, val_set: &val, val: &val_idx };
+    let out = train_run(data, &config, &more(4), &run, Init::Resume, &mut |p| {
+        if let facepilot_train::train::Progress::Resumed { epochs_done, bad_epochs, .. } = p {
+            resumed = Some((epochs_done, bad_epochs));
+        }
+    })
+    .unwrap();
+    assert_eq!(resumed, Some((8, 3)));
+    let ran = out.state.epochs_done - 8;
+    // Epoch 9 either beats the best (and epoch 10 runs) or is the fourth bad one (and stops).
+    assert!((ran == 1 && out.state.best_epoch <= 8) || (ran == 2 && out.state.best_epoch >= 9), "{:?}", out.state);
 }

@@ -129,6 +129,8 @@ pub enum Progress {
         best_epoch: usize,
         /// Epochs since that one, which count towards `patience`.
         bad_epochs: usize,
+        /// The run's `patience` now.
+        patience: usize,
     },
     /// An epoch finished (validation included).
     Epoch {
@@ -530,6 +532,7 @@ pub fn train_run(
                 epochs_done: state.epochs_done,
                 best_epoch: state.best_epoch,
                 bad_epochs: state.bad_epochs,
+                patience: opts.patience.max(1),
             });
             (net.train(), state)
         }

@@ -108,8 +108,6 @@ struct Reporter {
     tty: bool,
     quiet: bool,
     prefix: String,
-    /// `--patience`, to say how many epochs a resumed run has left to improve.
-    patience: usize,
 }
 
 impl Reporter {
@@ -141,14 +139,13 @@ impl Reporter {
                     e.seconds
                 );
             }
-            Progress::Resumed { epochs_done, best_epoch, bad_epochs } => {
+            Progress::Resumed { epochs_done, best_epoch, bad_epochs, patience } => {
                 // Early stopping counts on from the run's best epoch, not from this command.
                 eprintln!(
                     "{}resuming after epoch {epochs_done}: best validation loss at epoch {best_epoch}, {bad_epochs} \
-                     epochs since; --patience {} stops after {} more without a better one",
+                     epochs since; --patience {patience} stops after {} more without a better one",
                     self.prefix,
-                    self.patience,
-                    self.patience.max(1) - bad_epochs
+                    patience - bad_epochs
                 );
             }
             Progress::Epoch { record: r, best } => {
@@ -268,7 +265,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 (t, v, &set)
             }
         };
-        let rep = Reporter { tty, quiet, prefix: String::new(), patience: a.patience };
+        let rep = Reporter { tty, quiet, prefix: String::new() };
         let data = RunData { set: &set, train: &train, val_set: vset, val: &val };
         let out = train_run(data, &config, &opts, &a.out, init(), &mut |p| rep.report(p))?;
         let st = &out.state;
@@ -309,7 +306,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     for (f, fold) in folds.iter().enumerate() {
         let dir = a.out.join(format!("fold_{}", f + 1));
         let (train, val) = cv::holdout(&set, &fold.train, kind, 5, a.seed + f as u64)?;
-        let rep = Reporter { tty, quiet, prefix: format!("fold {}/{} ", f + 1, a.folds), patience: a.patience };
+        let rep = Reporter { tty, quiet, prefix: format!("fold {}/{} ", f + 1, a.folds) };
         let data = RunData { set: &set, train: &train, val_set: &set, val: &val };
         let out = train_run(data, &config, &opts, &dir, init(), &mut |p| rep.report(p))?;
         let fast = facepilot_model::engine::FastGba::new(&out.best);

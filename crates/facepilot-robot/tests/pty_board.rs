@@ -19,6 +19,13 @@ fn pty() -> (File, String) {
         assert_eq!(libc::grantpt(fd), 0);
         assert_eq!(libc::unlockpt(fd), 0);
         let name = CStr::from_ptr(libc::ptsname(fd)).to_string_lossy().into_owned();
+        // Raw from the start, as a serial line is: a new pty echoes, and the board's greeting,
+        // written before the bridge opens the port and makes it raw, would come back to the board
+        // as a command.
+        let mut t: libc::termios = std::mem::zeroed();
+        assert_eq!(libc::tcgetattr(fd, &mut t), 0);
+        libc::cfmakeraw(&mut t);
+        assert_eq!(libc::tcsetattr(fd, libc::TCSANOW, &t), 0);
         (File::from_raw_fd(fd), name)
     }
 }

@@ -35,6 +35,11 @@ pub struct GbaConfig {
     /// Class names, in logit order; empty means the default names for `num_classes`.
     #[config(default = "Vec::new()")]
     pub class_names: Vec<String>,
+    /// Whether inference averages each window's logits with those of its mirror image (the
+    /// mirror's `blink_left` and `blink_right` read back as each other): training's flip
+    /// augmentation taught the network both views, and their errors are partly independent.
+    /// Absent (configs written before it): off. See [`GbaConfig::flips`].
+    pub flip_average: Option<bool>,
 }
 
 impl GbaConfig {
@@ -49,6 +54,29 @@ impl GbaConfig {
             10 => GESTURES_11[1..].iter().map(|s| s.to_string()).collect(),
             k => (0..k).map(|i| format!("class_{i}")).collect(),
         }
+    }
+
+    /// Frames of history one window spans: `(frames - 1) × frame_stride + 1`.
+    pub fn window_span(&self) -> usize {
+        (self.frames.max(1) - 1) * self.frame_stride + 1
+    }
+
+    /// Whether inference averages each window with its mirror image (`flip_average`).
+    pub fn flips(&self) -> bool {
+        self.flip_average.unwrap_or(false)
+    }
+
+    /// For each class (logit order), the class its mirror image is: `blink_left` ⇄
+    /// `blink_right`, every other class itself.
+    pub fn mirrored_classes(&self) -> Vec<usize> {
+        let names = self.classes();
+        let find = |n: &str| names.iter().position(|c| c == n);
+        let pair = |n: &str| match n {
+            "blink_left" => find("blink_right"),
+            "blink_right" => find("blink_left"),
+            _ => None,
+        };
+        names.iter().enumerate().map(|(i, n)| pair(n).unwrap_or(i)).collect()
     }
 
     /// Checks the values a network can be built from, naming the first bad one.
@@ -153,6 +181,27 @@ mod tests {
         assert_eq!(stem_channels(1.3), 20);
         assert_eq!(stem_channels(0.5), 8);
         assert_eq!(feature_channels(1.0), 960);
+    }
+
+    #[test]
+    fn a_mirror_swaps_the_blinks_by_name_and_old_configs_leave_it_off() {
+        let c = GbaConfig::new();
+        let m = c.mirrored_classes();
+        let id = |n: &str| c.classes().iter().position(|k| k == n).unwrap();
+        assert_eq!(m[id("blink_left")], id("blink_right"));
+        assert_eq!(m[id("blink_right")], id("blink_left"));
+        assert_eq!(m.iter().enumerate().filter(|(i, j)| i != *j).count(), 2);
+        let mut ten = GbaConfig::new().with_num_classes(3);
+        ten.class_names = vec!["neutral".into(), "blink_right".into(), "smile".into()];
+        assert_eq!(ten.mirrored_classes(), vec![0, 1, 2], "a lone blink has no partner to swap with");
+        // A config.json from before the field: every other key, that one absent.
+        let mut old = serde_json::to_value(GbaConfig::new()).unwrap();
+        old.as_object_mut().unwrap().remove("flip_average");
+        let old: GbaConfig = serde_json::from_value(old).unwrap();
+        assert!(!old.flips());
+        let on = GbaConfig::new().with_flip_average(Some(true));
+        let back: GbaConfig = serde_json::from_str(&serde_json::to_string(&on).unwrap()).unwrap();
+        assert!(back.flips());
     }
 
     #[test]

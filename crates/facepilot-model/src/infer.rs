@@ -60,3 +60,46 @@ pub fn predict(net: &Gba, values: Vec<f32>, shape: &[usize], device: &Device) ->
     let clip = clip_tensor(values, shape, device)?;
     Ok(rows(net.forward(clip)))
 }
+
+/// Mirrors images left–right in place: `values` is whole planes of `size × size`, row-major
+/// (a `[.., 3, S, S]` clip or frame).
+pub fn mirror_planes(values: &mut [f32], size: usize) {
+    for row in values.chunks_exact_mut(size.max(1)) {
+        row.reverse();
+    }
+}
+
+/// Averages rows of logits with their mirror images' (`mirrored`, the same rows of the
+/// mirrored input), reading the mirror's class `mirror[i]` as class `i`.
+pub fn average_mirrored(logits: &mut [f32], mirrored: &[f32], mirror: &[usize]) {
+    let k = mirror.len().max(1);
+    for (row, m) in logits.chunks_exact_mut(k).zip(mirrored.chunks_exact(k)) {
+        for (i, v) in row.iter_mut().enumerate() {
+            *v = 0.5 * (*v + m[mirror[i]]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mirroring_reverses_each_row_and_twice_is_the_identity() {
+        let orig: Vec<f32> = (0..2 * 3 * 3).map(|v| v as f32).collect();
+        let mut v = orig.clone();
+        mirror_planes(&mut v, 3);
+        assert_eq!(&v[..6], &[2.0, 1.0, 0.0, 5.0, 4.0, 3.0]);
+        mirror_planes(&mut v, 3);
+        assert_eq!(v, orig);
+    }
+
+    #[test]
+    fn the_mirror_views_classes_are_mapped_back_before_averaging() {
+        // Three classes, 1 ⇄ 2 under the mirror; two rows.
+        let mut l = vec![1.0, 4.0, 0.0, 2.0, 2.0, 2.0];
+        let m = vec![3.0, 0.0, 2.0, 0.0, 6.0, 0.0];
+        average_mirrored(&mut l, &m, &[0, 2, 1]);
+        assert_eq!(l, vec![2.0, 3.0, 0.0, 1.0, 1.0, 4.0]);
+    }
+}

@@ -15,7 +15,7 @@ use burn::tensor::TensorData;
 use facepilot_data::augment::Augment;
 use facepilot_data::rng::Rng;
 use facepilot_model::engine::FastGba;
-use facepilot_model::infer::{argmax, cpu, values};
+use facepilot_model::infer::{argmax, average_mirrored, cpu, mirror_planes, values};
 use facepilot_model::{Gba, GbaConfig};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -355,15 +355,31 @@ where
     (optim.step(lr, model, grads), loss, correct)
 }
 
-/// Logits of the evaluation windows of `idx`, with the fast inference path.
-pub fn predict_windows(net: &FastGba, set: &ClipSet, sampling: Sampling, idx: &[usize], batch: usize) -> Vec<f32> {
+/// Logits of the evaluation windows of `idx`, with the fast inference path. With `mirror` (the
+/// config's [`GbaConfig::mirrored_classes`]) each window's logits are averaged with its mirror
+/// image's, as a config with `flip_average` is run.
+pub fn predict_windows(
+    net: &FastGba,
+    set: &ClipSet,
+    sampling: Sampling,
+    idx: &[usize],
+    batch: usize,
+    mirror: Option<&[usize]>,
+) -> Vec<f32> {
     let device = cpu();
     let s = set.size;
+    let shape = |n: usize| [n, sampling.frames, 3, s, s];
     let mut out = Vec::new();
     for chunk in idx.chunks(batch.max(1)) {
-        let (x, _) = fill_batch(set, sampling, chunk, false, 0, false, 0.0);
-        let t = Tensor::from_data(TensorData::new(x, [chunk.len(), sampling.frames, 3, s, s]), &device);
-        out.extend(values(net.forward(t)));
+        let (mut x, _) = fill_batch(set, sampling, chunk, false, 0, false, 0.0);
+        let mut logits =
+            values(net.forward(Tensor::from_data(TensorData::new(x.clone(), shape(chunk.len())), &device)));
+        if let Some(mirror) = mirror {
+            mirror_planes(&mut x, s);
+            let m = values(net.forward(Tensor::from_data(TensorData::new(x, shape(chunk.len())), &device)));
+            average_mirrored(&mut logits, &m, mirror);
+        }
+        out.extend(logits);
     }
     out
 }
@@ -374,7 +390,7 @@ fn validate(net: &Gba, set: &ClipSet, sampling: Sampling, idx: &[usize], k: usiz
         return (f64::NAN, f64::NAN);
     }
     let fast = FastGba::new(net);
-    let logits = predict_windows(&fast, set, sampling, idx, 16);
+    let logits = predict_windows(&fast, set, sampling, idx, 16, None);
     let labels: Vec<i64> = idx.iter().map(|&i| set.clips[i].label as i64).collect();
     let (loss, weight, correct) = loss_and_correct(&logits, k, &labels, weights);
     (loss / weight, correct as f64 / idx.len() as f64)

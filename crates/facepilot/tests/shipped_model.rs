@@ -2,12 +2,16 @@
 
 use std::path::PathBuf;
 
+use facepilot_data::actor::Script;
 use facepilot_data::generate::{GenConfig, generate};
 use facepilot_model::Gba;
 use facepilot_model::engine::FastGba;
-use facepilot_model::infer::cpu;
+use facepilot_model::infer::{average_mirrored, clip_tensor, cpu, mirror_planes, softmax_row, values};
+use facepilot_protocol::bindings::Profile;
 use facepilot_train::train::predict_windows;
 use facepilot_train::{ClipSet, Evaluation, Sampling};
+use facepilot_vision::source::{FrameSource, Pace, SyntheticSource};
+use facepilot_vision::{FaceMode, Pipeline};
 
 /// This crate's folder, read when the test runs: cargo sets it then too, and a build cache shared
 /// by two clones may hold a test binary compiled in the other one.
@@ -43,7 +47,8 @@ fn evaluate_unseen() -> Evaluation {
         ClipSet::load(dir.path(), Some(&config.classes()), config.image_size, sampling.span(), &|_, _| {}).unwrap();
     assert_eq!(set.clips.len(), 25 * 2 * 11);
     let idx: Vec<usize> = (0..set.clips.len()).collect();
-    let logits = predict_windows(&FastGba::new(&net), &set, sampling, &idx, 16);
+    let mirror = config.flips().then(|| config.mirrored_classes());
+    let logits = predict_windows(&FastGba::new(&net), &set, sampling, &idx, 16, mirror.as_deref());
     Evaluation::compute(&set, &idx, &logits)
 }
 
@@ -53,7 +58,7 @@ fn the_shipped_model_keeps_its_accuracy_on_unseen_subjects() {
     let e = evaluate_unseen();
     let report = e.markdown();
     // Measured on this set: 98.91 % accuracy, lowest recall 94 % (lip_bite), neutral taken for
-    // a gesture 0 %.
+    // a gesture 0 % (with `flip_average`: 99.09 %, 90 % (lip_bite, 45 of 50), 0 %).
     assert!(e.accuracy >= 0.97, "accuracy {:.4}\n{report}", e.accuracy);
     assert!(e.min_recall.1 >= 0.88, "recall of {} is {:.3}\n{report}", e.min_recall.0, e.min_recall.1);
     assert!(e.neutral_as_gesture.unwrap() <= 0.04, "neutral taken for a gesture\n{report}");
@@ -69,6 +74,48 @@ fn the_shipped_model_meets_the_targets_on_unseen_subjects() {
     assert!(e.accuracy >= 0.995, "accuracy {:.4}\n{report}", e.accuracy);
     assert!(e.min_recall.1 >= 0.98, "recall of {} is {:.3}\n{report}", e.min_recall.0, e.min_recall.1);
     assert!(e.neutral_as_gesture.unwrap() <= 0.005, "neutral taken for a gesture\n{report}");
+}
+
+/// With `flip_average` the stream gives, on every window, the mean of the window's logits and
+/// its mirror image's with the blinks read back: on a left blink, where the mirror alone reads
+/// a right one (so a missing or wrong swap would split the two).
+#[test]
+fn the_mirror_average_reads_a_left_blink_as_left() {
+    let (mut config, net) = Gba::load(&model_dir().join("model.safetensors"), &cpu()).unwrap();
+    config.flip_average = Some(true);
+    let (s, t, stride) = (config.image_size, config.frames, config.frame_stride);
+    let (span, plane) = ((t - 1) * stride + 1, 3 * s * s);
+    let classes = config.classes();
+    let id = |n: &str| classes.iter().position(|c| c == n).unwrap();
+    let (left, right) = (id("blink_left"), id("blink_right"));
+    let mut pipeline =
+        Pipeline::new(config.clone(), &net, &Profile::default(), FaceMode::Truth).unwrap().keep_crops(true);
+    let fast = FastGba::new(&net);
+    let logits = |x: Vec<f32>| values(fast.forward(clip_tensor(x, &[1, t, 3, s, s], &cpu()).unwrap()));
+    let script = Script::parse("0.5 blink_left").unwrap();
+    let mut src = SyntheticSource::new(90_002, 3, &script, 1.5, 160, Pace::Fast);
+    let (mut crops, mut best_left, mut mirror_right) = (Vec::new(), 0f32, 0f32);
+    while let Some(f) = src.next_frame().unwrap() {
+        let out = pipeline.process(&f);
+        crops.push(out.crop.expect("the true face box gives a crop"));
+        let Some(p) = out.probabilities else { continue };
+        let n = crops.len();
+        let mut x = vec![0f32; t * plane];
+        for (k, i) in (n - span..n).step_by(stride).enumerate() {
+            facepilot_data::preprocess::normalise_into(&crops[i], s, &mut x[k * plane..(k + 1) * plane]);
+        }
+        let mut want = logits(x.clone());
+        mirror_planes(&mut x, s);
+        let mirrored = logits(x);
+        mirror_right = mirror_right.max(softmax_row(&mirrored)[right]);
+        average_mirrored(&mut want, &mirrored, &config.mirrored_classes());
+        for (a, b) in p.iter().zip(softmax_row(&want)) {
+            assert!((a - b).abs() < 1e-4, "{p:?} vs {want:?}");
+        }
+        best_left = best_left.max(p[left]);
+    }
+    assert!(mirror_right > 0.7, "the mirrored blink alone reads blink_right at {mirror_right}");
+    assert!(best_left > 0.7, "the averaged stream reads blink_left at {best_left} at best");
 }
 
 #[test]

@@ -29,6 +29,10 @@ pub struct EvalArgs {
     /// Clips per inference batch.
     #[arg(long, default_value_t = 16)]
     batch: usize,
+    /// Average each clip's logits with its mirror image's (`true`/`false`); default: as the
+    /// model's config.json says (`flip_average`), which is how the stream runs it too.
+    #[arg(long, value_name = "BOOL")]
+    flip_average: Option<bool>,
     #[command(flatten)]
     common: Common,
 }
@@ -80,7 +84,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let fast = FastGba::new(&net);
     let idx: Vec<usize> = (0..set.clips.len()).collect();
     let t0 = std::time::Instant::now();
-    let logits = predict_windows(&fast, &set, sampling, &idx, a.batch);
+    let mirror = a.flip_average.unwrap_or(config.flips()).then(|| config.mirrored_classes());
+    let logits = predict_windows(&fast, &set, sampling, &idx, a.batch, mirror.as_deref());
     let seconds = t0.elapsed().as_secs_f64();
     let e = Evaluation::compute(&set, &idx, &logits);
 

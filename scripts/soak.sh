@@ -3,18 +3,20 @@
 # for SECONDS per subject, as fast as the machine runs; every command is a false one. Prints the
 # count per subject, by gesture, and the total.
 #
-#   scripts/soak.sh [--model DIR] [--profile FILE] [--seconds S] [SUBJECT ...]
+#   scripts/soak.sh [--model DIR] [--profile FILE] [--calibrate S] [--seconds S] [SUBJECT ...]
 #
 # Default: the shipped model, 100 s for each of the subjects 90000-90005 (10 minutes in all).
+# --calibrate S: each run first calibrates S seconds on the resting face (as `demo --calibrate`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-model=models/default profile=() seconds=100 subjects=()
+model=models/default profile=() calibrate=() seconds=100 subjects=()
 while [ $# -gt 0 ]; do
     case "$1" in
         --model) model="$2"; shift 2 ;;
         --profile) profile=(--profile "$2"); shift 2 ;;
+        --calibrate) calibrate=(--calibrate "$2"); shift 2 ;;
         --seconds) seconds="$2"; shift 2 ;;
-        -h|--help) sed -n 2,8p "$0"; exit 0 ;;
+        -h|--help) sed -n 2,9p "$0"; exit 0 ;;
         *) subjects+=("$1"); shift ;;
     esac
 done
@@ -25,7 +27,7 @@ empty=$(mktemp)
 trap 'rm -f "$empty"' EXIT
 total=0
 for s in "${subjects[@]}"; do
-    out=$("$bin" demo --headless --fast --quiet --model "$model" "${profile[@]}" --subject "$s" \
+    out=$("$bin" demo --headless --fast --quiet --model "$model" "${profile[@]}" "${calibrate[@]}" --subject "$s" \
         --duration "$seconds" --script "$empty")
     n=$(sed -n 's/.*false commands \([0-9]*\).*/\1/p' <<<"$out" | head -1)
     by=$(sed -n 's/^false commands by gesture: //p' <<<"$out")

@@ -96,6 +96,19 @@ impl EventEngine {
         &self.thresholds
     }
 
+    /// Replaces the thresholds (logit order; `f32::INFINITY` switches a gesture off), as a
+    /// user's calibration does.
+    pub fn set_thresholds(&mut self, thresholds: Vec<f32>) {
+        if thresholds.len() == self.thresholds.len() {
+            self.thresholds = thresholds;
+        }
+    }
+
+    /// The `neutral` class, if the recognizer has one.
+    pub fn neutral(&self) -> Option<usize> {
+        self.neutral
+    }
+
     /// Takes one frame's probabilities.
     pub fn on_probabilities(&mut self, probs: &[f32], captured_at_us: u64, frame: u64) -> Vec<Event> {
         let mut out = Vec::new();

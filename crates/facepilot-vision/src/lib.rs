@@ -6,6 +6,7 @@
 //! (one frame through all of it), [`monitor`] (the live state a window shows), [`pilot`] (the demo's synthetic user), [`score`] (a session against
 //! the ground truth), [`trace`] (per-frame probabilities as CSV, for tuning a profile).
 
+pub mod calibrate;
 pub mod camera;
 pub mod events;
 pub mod face;

@@ -6,6 +6,7 @@ use std::time::Instant;
 use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
 
+use crate::calibrate::{Adjustment, Calibration};
 use crate::events::{Event, EventEngine};
 use crate::face::CROP_PER_BOX;
 use crate::face::{FaceBox, FaceDetector, Tracker, face_crop};
@@ -43,6 +44,10 @@ pub struct FrameOutput {
     pub crop: Option<Vec<u8>>,
     /// Time spent on this frame (face, crop, recognizer, events), µs.
     pub processing_us: u64,
+    /// Whether the user's calibration is still under way (no gesture fires meanwhile).
+    pub calibrating: bool,
+    /// On the frame that ended the calibration: what it changed.
+    pub calibrated: Option<Vec<Adjustment>>,
 }
 
 /// The recognizer as a whole.
@@ -54,6 +59,7 @@ pub struct Pipeline {
     events: EventEngine,
     classes: Vec<String>,
     keep_crop: bool,
+    calibration: Option<Calibration>,
 }
 
 impl Pipeline {
@@ -68,7 +74,20 @@ impl Pipeline {
             recognizer: StreamingRecognizer::new(config, net),
             classes,
             keep_crop: false,
+            calibration: None,
         })
+    }
+
+    /// Starts with `seconds` of calibration on the user's resting face (see [`crate::calibrate`]):
+    /// no gesture fires until it is over. 0 skips it.
+    pub fn calibrate(mut self, seconds: f64) -> Self {
+        self.calibration = (seconds > 0.0).then(|| Calibration::new(seconds, self.classes.len()));
+        self
+    }
+
+    /// Whether calibration is still under way.
+    pub fn calibrating(&self) -> bool {
+        self.calibration.is_some()
     }
 
     /// Keep each frame's crop in its output (for a GUI or a recording).
@@ -114,13 +133,24 @@ impl Pipeline {
         let face = if self.events.face_is_lost() { None } else { self.tracker.face() };
         let mut probabilities = None;
         let mut crop_out = None;
+        let mut calibrated = None;
         match face {
             Some(b) => {
                 let size = self.recognizer.config().image_size;
                 let crop = face_crop(&f.rgb, f.width, f.height, &b, size);
                 probabilities = self.recognizer.push(&crop);
-                if let Some(p) = &probabilities {
-                    events.extend(self.events.on_probabilities(p, t, f.index));
+                match (&probabilities, self.calibration.as_mut()) {
+                    (Some(p), Some(c)) => {
+                        if c.observe(p, t) {
+                            let (thresholds, changes) =
+                                c.adjust(&self.classes, self.events.thresholds(), self.events.neutral());
+                            self.events.set_thresholds(thresholds);
+                            self.calibration = None;
+                            calibrated = Some(changes);
+                        }
+                    }
+                    (Some(p), None) => events.extend(self.events.on_probabilities(p, t, f.index)),
+                    (None, _) => {}
                 }
                 if self.keep_crop {
                     crop_out = Some(crop);
@@ -137,6 +167,8 @@ impl Pipeline {
             events,
             crop: crop_out,
             processing_us: t0.elapsed().as_micros() as u64,
+            calibrating: self.calibration.is_some(),
+            calibrated,
         }
     }
 }

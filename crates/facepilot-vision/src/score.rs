@@ -9,6 +9,8 @@ use facepilot_data::actor::Performance;
 use facepilot_protocol::command::Command;
 use serde::Serialize;
 
+use crate::calibrate::Adjustment;
+
 /// A command the loop sent.
 #[derive(Debug, Clone)]
 pub struct Sent {
@@ -56,6 +58,8 @@ pub struct SessionLog {
     pub course_time_s: Option<f64>,
     /// Gates passed / total, parcel delivered.
     pub course: Option<(usize, usize, bool)>,
+    /// What the user's calibration changed, when there was one.
+    pub calibration: Option<Vec<Adjustment>>,
 }
 
 /// Median and 99th percentile, ms.
@@ -117,6 +121,8 @@ pub struct Summary {
     pub confusion: BTreeMap<String, BTreeMap<String, usize>>,
     /// Every performed gesture, in order: (gesture, what it gave).
     pub timeline: Vec<(String, String)>,
+    /// What the user's calibration changed (absent: no calibration).
+    pub calibration: Option<Vec<Adjustment>>,
 }
 
 /// Scores `log`; `performances` is the ground truth (synthetic sources), else only the
@@ -194,7 +200,16 @@ pub fn summarise(log: &SessionLog, performances: Option<&[Performance]>) -> Summ
         course: log.course,
         confusion,
         timeline,
+        calibration: log.calibration.clone(),
     }
+}
+
+/// What a calibration changed, on one line.
+pub fn calibration_text(changes: &[Adjustment]) -> String {
+    if changes.is_empty() {
+        return "no threshold changed (the resting face scores no gesture near its threshold)".into();
+    }
+    changes.iter().map(|c| c.to_string()).collect::<Vec<_>>().join("; ")
 }
 
 impl Summary {
@@ -217,6 +232,9 @@ impl Summary {
         if !self.false_by_gesture.is_empty() {
             let cells: Vec<String> = self.false_by_gesture.iter().map(|(g, n)| format!("{g} ×{n}")).collect();
             s.push_str(&format!("false commands by gesture: {}\n", cells.join(", ")));
+        }
+        if let Some(c) = &self.calibration {
+            s.push_str(&format!("calibration: {}\n", calibration_text(c)));
         }
         s.push_str(&format!(
             "{} frames at {:.1} FPS; recognizer {} per frame, {:.0}% of one core\n",

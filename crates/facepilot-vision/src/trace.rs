@@ -87,6 +87,8 @@ mod tests {
             events: vec![],
             crop: None,
             processing_us: 0,
+            calibrating: false,
+            calibrated: None,
         };
         t.write(&frame, &out).unwrap();
         out.probabilities = Some(vec![0.25, 0.75]);

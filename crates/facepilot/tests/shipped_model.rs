@@ -153,3 +153,40 @@ fn a_headless_demo_gives_the_scripted_commands() {
     let executed = v["executed_ratio"].as_f64().unwrap() * 20.0;
     assert!(fired >= executed, "{fired} events in the trace, {executed} executed");
 }
+
+/// The demo's summary for `subject` on the CI script, with `extra` arguments.
+fn demo_summary(subject: &str, extra: &[&str]) -> serde_json::Value {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("demo.json");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_facepilot"))
+        .args(["demo", "--headless", "--fast", "--quiet", "--subject", subject, "--duration", "45", "--script"])
+        .arg(manifest_dir().join("tests/data/ci.script"))
+        .arg("--model")
+        .arg(model_dir())
+        .arg("--json")
+        .arg(&json)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+}
+
+/// Subject 80001 (a full beard, in a light close to its colour) is a face the shipped model
+/// reads as puffed cheeks at rest: it gives `DISARM`s nobody asked for. Five seconds of
+/// calibration on its resting face switch that gesture off for the session, and the false
+/// commands stop while the other gestures still work. (A model that no longer misreads this
+/// face fails the first assertion: then pick another face that does, from the live runs in
+/// models/README.md, or drop that assertion.)
+#[test]
+fn calibrating_on_a_face_that_reads_as_a_gesture_at_rest_stops_its_false_commands() {
+    let plain = demo_summary("80001", &[]);
+    assert!(plain["false_commands"].as_u64().unwrap() > 0, "80001 no longer fires at rest: {plain}");
+    assert!(plain["calibration"].is_null());
+    let calibrated = demo_summary("80001", &["--calibrate", "5"]);
+    assert_eq!(calibrated["false_commands"].as_u64().unwrap(), 0, "{calibrated}");
+    let changes = calibrated["calibration"].as_array().expect("the summary says what calibration changed");
+    assert!(changes.iter().any(|c| c["gesture"] == "puff_cheeks"), "{changes:?}");
+    assert_eq!(calibrated["gestures_performed"], 20);
+    assert!(calibrated["executed_ratio"].as_f64().unwrap() >= 0.8, "{calibrated}");
+}

@@ -34,6 +34,10 @@ pub struct ControlArgs {
     /// A bindings profile (TOML); default: DESIGN §2.
     #[arg(long)]
     profile: Option<PathBuf>,
+    /// Seconds of calibration on the user's resting face first: gestures that face already
+    /// scores get a higher threshold for the session, or are switched off (0: none).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+    calibrate: f64,
     /// Record the frames to this file (play back with --source replay:FILE).
     #[arg(long)]
     record: Option<PathBuf>,
@@ -207,8 +211,11 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
     };
     let mut source = facepilot_vision::source::open(spec, &opts).with_context(|| format!("opening {spec}"))?;
     let mode = if a.true_face { FaceMode::Truth } else { FaceMode::Detector { every: 3 } };
-    let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?;
+    let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
     eprintln!("{} → {} (model {})", source.describe(), a.connect, a.model.display());
+    if a.calibrate > 0.0 {
+        eprintln!("calibrating for {} s: keep a neutral face", a.calibrate);
+    }
     let rt = runtime()?;
     let _guard = rt.enter();
     let mut client = Client::start(a.link.config(&a.connect));

@@ -56,6 +56,11 @@ pub struct DemoArgs {
     /// A bindings profile (TOML); default: DESIGN §2.
     #[arg(long)]
     profile: Option<PathBuf>,
+    /// Seconds of calibration on the user's resting face first: gestures that face already
+    /// scores get a higher threshold for the session, or are switched off (0: none). The
+    /// actor keeps a neutral face meanwhile: a --script starts that much later.
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+    calibrate: f64,
     /// Face boxes from the detector or the synthetic ground truth.
     #[arg(long, value_enum, default_value_t = FaceArg::Truth)]
     face: FaceArg,
@@ -126,20 +131,28 @@ fn drive(a: DemoArgs, addr: &str, rt: &tokio::runtime::Handle, gui: Option<super
         FaceArg::Detector => FaceMode::Detector { every: a.detect_every },
         FaceArg::Truth => FaceMode::Truth,
     };
-    let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?;
-    let (script, pilot) = match &a.script {
+    // The calibration starts once the first window is full.
+    let calibration_s = if a.calibrate > 0.0 { a.calibrate + config.window_span() as f64 / 30.0 } else { 0.0 };
+    let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
+    let (mut script, pilot) = match &a.script {
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             (Script::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?, None)
         }
         None => (Script::default(), Some(Pilot::default())),
     };
+    for step in &mut script.steps {
+        step.at_s += calibration_s as f32;
+    }
     let seconds = a.duration.unwrap_or(if pilot.is_some() { 180.0 } else { script.duration_s() as f64 + 1.0 });
     let pace = if a.fast { Pace::Fast } else { Pace::RealTime };
     let mut source = SyntheticSource::new(a.subject, a.seed, &script, seconds as f32, 160, pace);
     let quiet = a.quiet;
     if !quiet {
         eprintln!("simulator on {addr}; {}; model {}; face: {:?}", source.describe(), a.model.display(), a.face);
+        if a.calibrate > 0.0 {
+            eprintln!("calibrating for {} s on the actor's resting face", a.calibrate);
+        }
     }
     let mut cc = ClientConfig::new(addr, "demo", "r0");
     cc.subscribe = true; // the pilot watches the robot's state

@@ -12,7 +12,7 @@ use facepilot_protocol::message::RobotState;
 use facepilot_protocol::{AckStatus, Client, ClientEvent, Command, now_us};
 use facepilot_vision::monitor::{CommandStatus, LiveFrame, LogEntry};
 use facepilot_vision::pilot::{Phase, Pilot};
-use facepilot_vision::score::{Acked, Sent, SessionLog};
+use facepilot_vision::score::{Acked, Sent, SessionLog, calibration_text};
 use facepilot_vision::source::Recorder;
 use facepilot_vision::trace::Trace;
 use facepilot_vision::{Event, FrameSource, Monitor, Pipeline};
@@ -96,6 +96,12 @@ pub fn run_loop(
         }
         log.frame_times.push(frame.captured_at_us);
         let out = pipeline.process(&frame);
+        if let Some(changes) = &out.calibrated {
+            if opts.print {
+                line(t0, &format!("calibrated: {}", calibration_text(changes)));
+            }
+            log.calibration = Some(changes.clone());
+        }
         log.processing_us.push(out.processing_us);
         if let Some(t) = trace.as_mut() {
             t.write(&frame, &out)?;
@@ -225,7 +231,8 @@ pub fn run_loop(
         {
             let f = frame.index;
             let busy = actor.performances.last().is_some_and(|q| (f as f32) < q.end() + 10.0);
-            if busy || pending.is_some() {
+            // While the user's rest is calibrated the actor keeps a neutral face.
+            if busy || pending.is_some() || out.calibrating {
                 idle_since = None;
             } else {
                 let since = *idle_since.get_or_insert(f);

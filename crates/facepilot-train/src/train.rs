@@ -356,8 +356,8 @@ where
 }
 
 /// Logits of the evaluation windows of `idx`, with the fast inference path. With `mirror` (the
-/// config's [`GbaConfig::mirrored_classes`]) each window's logits are averaged with its mirror
-/// image's, as a config with `flip_average` is run.
+/// config's [`GbaConfig::mirrored_classes`]) each window's logits are averaged with those of the
+/// mirror image of the window one frame earlier, as the stream runs a config with `flip_average`.
 pub fn predict_windows(
     net: &FastGba,
     set: &ClipSet,
@@ -375,7 +375,13 @@ pub fn predict_windows(
         let mut logits =
             values(net.forward(Tensor::from_data(TensorData::new(x.clone(), shape(chunk.len())), &device)));
         if let Some(mirror) = mirror {
-            mirror_planes(&mut x, s);
+            // The mirrored window ends a frame earlier, as the stream has it (see its docs).
+            let per = sampling.frames * 3 * s * s;
+            x.par_chunks_exact_mut(per).zip(chunk.par_iter()).for_each(|(dst, &i)| {
+                let clip = &set.clips[i];
+                sampling.fill(clip, s, sampling.eval_start(clip).saturating_sub(1), dst);
+                mirror_planes(dst, s);
+            });
             let m = values(net.forward(Tensor::from_data(TensorData::new(x, shape(chunk.len())), &device)));
             average_mirrored(&mut logits, &m, mirror);
         }

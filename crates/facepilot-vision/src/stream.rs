@@ -1,54 +1,181 @@
 //! The streaming recognizer: each frame's features are computed once and kept in a ring as
 //! long as the model's window (T frames, `frame_stride` apart — the sampling training used);
-//! every new frame classifies the window that ends on it. A config with `flip_average` keeps
-//! a second ring for the mirrored frames and averages the two windows' logits, as `eval` does.
+//! every new frame classifies the window that ends on it.
+//!
+//! A config with `flip_average` also runs the mirror view: a worker thread takes each frame's
+//! mirrored input once the frame's own work is done (while the loop sends its command and waits
+//! for the next frame), computes its features into a ring of its own and classifies the
+//! mirrored window ending there. Each window's logits are averaged with those of the mirrored
+//! window ending one frame earlier, ready by then, so the mirror view adds little to a frame's
+//! latency. `eval` scores it the same way.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, Sender, channel};
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use facepilot_data::preprocess::normalise_into;
 use facepilot_model::engine::FrameEngine;
-use facepilot_model::engine::pool::SpinPool;
 use facepilot_model::infer::{average_mirrored, cpu, mirror_planes, softmax_row, values};
 use facepilot_model::{Gba, GbaConfig};
 
 /// A trained network run frame by frame.
 pub struct StreamingRecognizer {
-    engine: FrameEngine,
-    net: Gba,
+    view: View,
     config: GbaConfig,
-    ring: VecDeque<Vec<f32>>,
-    /// The mirrored frames' features and the class map back, when the config averages them.
-    mirrored: Option<(VecDeque<Vec<f32>>, Vec<usize>)>,
-    /// The thread the mirror view runs on (none without `flip_average`).
-    helper: SpinPool,
+    mirror: Option<Mirror>,
     input: Vec<f32>,
+}
+
+/// One view's frame features and window classifier.
+struct View {
+    engine: Arc<FrameEngine>,
+    net: Gba,
+    ring: VecDeque<Vec<f32>>,
+    size: usize,
+    frames: usize,
+    stride: usize,
+    span: usize,
     device: Device,
 }
 
-impl StreamingRecognizer {
-    /// Prepares `net` (its `config` gives size, window and stride). The per-frame path runs on
-    /// the calling thread only, leaving the other core to the rest of the loop; with
-    /// `flip_average`, the mirror view's features run beside it on a helper thread.
-    pub fn new(config: GbaConfig, net: &Gba) -> Self {
-        let size = config.image_size;
+impl View {
+    fn new(engine: Arc<FrameEngine>, net: Gba, config: &GbaConfig) -> Self {
+        let span = config.window_span();
         Self {
-            engine: FrameEngine::new(net),
-            net: net.clone().fold(),
-            ring: VecDeque::with_capacity(Self::span_of(&config)),
-            mirrored: config
-                .flips()
-                .then(|| (VecDeque::with_capacity(Self::span_of(&config)), config.mirrored_classes())),
-            helper: SpinPool::new(usize::from(config.flips())),
-            input: vec![0.0; 3 * size * size],
-            config,
+            engine,
+            net,
+            ring: VecDeque::with_capacity(span),
+            size: config.image_size,
+            frames: config.frames,
+            stride: config.frame_stride,
+            span,
             device: cpu(),
         }
     }
 
-    fn span_of(c: &GbaConfig) -> usize {
-        (c.frames - 1) * c.frame_stride + 1
+    /// Adds a normalised frame; the logits of the window ending on it, once the ring is full.
+    fn push(&mut self, input: &[f32]) -> Option<Vec<f32>> {
+        if self.ring.len() == self.span {
+            self.ring.pop_front();
+        }
+        self.ring.push_back(self.engine.frame(input, self.size));
+        if self.ring.len() < self.span {
+            return None;
+        }
+        let p = self.engine.feature_dim();
+        let mut window = Vec::with_capacity(self.frames * p);
+        for i in (0..self.span).step_by(self.stride) {
+            window.extend_from_slice(&self.ring[i]);
+        }
+        let x = Tensor::<3>::from_data(TensorData::new(window, [1, self.frames, p]), &self.device);
+        Some(values(self.net.classify(x)))
+    }
+}
+
+/// What the mirror view's worker is told.
+enum Job {
+    /// A mirrored, normalised frame.
+    Frame(Vec<f32>),
+    /// Forget the history.
+    Reset,
+}
+
+/// The worker's two ends: frames in, each mirrored window's logits (once its ring is full) out.
+type Worker = (Sender<Job>, Receiver<Option<Vec<f32>>>);
+
+/// The mirror view, on a worker thread one frame behind (or here, if none could start).
+struct Mirror {
+    /// For each class, the class its mirror image is.
+    classes: Vec<usize>,
+    worker: Option<Worker>,
+    /// Without a worker: the view itself, run on the calling thread.
+    inline: View,
+    in_flight: bool,
+    /// The mirrored window's logits ready for the next frame.
+    ready: Option<Vec<f32>>,
+}
+
+impl Mirror {
+    fn new(engine: Arc<FrameEngine>, net: &Gba, config: &GbaConfig) -> Self {
+        let (jobs, inbox) = channel::<Job>();
+        let (outbox, done) = channel();
+        let mut view = View::new(engine.clone(), net.clone(), config);
+        let spawned = std::thread::Builder::new().name("mirror-view".into()).spawn(move || {
+            for job in inbox {
+                match job {
+                    Job::Frame(x) => {
+                        if outbox.send(view.push(&x)).is_err() {
+                            break;
+                        }
+                    }
+                    Job::Reset => view.ring.clear(),
+                }
+            }
+        });
+        Self {
+            classes: config.mirrored_classes(),
+            worker: spawned.is_ok().then_some((jobs, done)),
+            inline: View::new(engine, net.clone(), config),
+            in_flight: false,
+            ready: None,
+        }
+    }
+
+    /// The logits of the mirrored window ending on the previous frame.
+    fn take(&mut self) -> Option<Vec<f32>> {
+        if self.in_flight {
+            self.in_flight = false;
+            match self.worker.as_ref().map(|(_, done)| done.recv()) {
+                Some(Ok(logits)) => self.ready = logits,
+                _ => self.worker = None, // it stopped: the view runs here from now on
+            }
+        }
+        self.ready.take()
+    }
+
+    /// Hands over this frame's mirrored input, once the frame's own work is done.
+    fn post(&mut self, input: &[f32], s: usize) {
+        let mut mirrored = input.to_vec();
+        mirror_planes(&mut mirrored, s);
+        let unsent = match &self.worker {
+            Some((jobs, _)) => match jobs.send(Job::Frame(mirrored)) {
+                Ok(()) => None,
+                Err(e) => match e.0 {
+                    Job::Frame(x) => Some(x),
+                    Job::Reset => None,
+                },
+            },
+            None => Some(mirrored),
+        };
+        self.in_flight = unsent.is_none();
+        if let Some(mirrored) = unsent {
+            self.worker = None;
+            self.ready = self.inline.push(&mirrored);
+        }
+    }
+
+    fn reset(&mut self) {
+        let _ = self.take();
+        if let Some((jobs, _)) = &self.worker {
+            let _ = jobs.send(Job::Reset);
+        }
+        self.inline.ring.clear();
+        self.ready = None;
+    }
+}
+
+impl StreamingRecognizer {
+    /// Prepares `net` (its `config` gives size, window and stride). The per-frame path runs on
+    /// the calling thread only, leaving the other core to the rest of the loop (and, with
+    /// `flip_average`, to the mirror view's worker).
+    pub fn new(config: GbaConfig, net: &Gba) -> Self {
+        let size = config.image_size;
+        let engine = Arc::new(FrameEngine::new(net));
+        let folded = net.clone().fold();
+        let mirror = config.flips().then(|| Mirror::new(engine.clone(), &folded, &config));
+        Self { view: View::new(engine, folded, &config), mirror, input: vec![0.0; 3 * size * size], config }
     }
 
     /// The model's configuration.
@@ -56,16 +183,17 @@ impl StreamingRecognizer {
         &self.config
     }
 
-    /// Frames of history a window needs.
+    /// Frames of history a window needs (`flip_average` waits one more: the mirrored window
+    /// ends a frame earlier).
     pub fn span(&self) -> usize {
-        Self::span_of(&self.config)
+        self.config.window_span()
     }
 
     /// Forgets the history (after the face was lost).
     pub fn reset(&mut self) {
-        self.ring.clear();
-        if let Some((ring, _)) = &mut self.mirrored {
-            ring.clear();
+        self.view.ring.clear();
+        if let Some(m) = &mut self.mirror {
+            m.reset();
         }
     }
 
@@ -73,47 +201,15 @@ impl StreamingRecognizer {
     /// ending on it, once enough frames are in.
     pub fn push(&mut self, crop: &[u8]) -> Option<Vec<f32>> {
         let s = self.config.image_size;
-        let span = self.span();
         normalise_into(crop, s, &mut self.input);
-        match &mut self.mirrored {
-            None => push_ring(&mut self.ring, self.engine.frame(&self.input, s), span),
-            Some((ring, _)) => {
-                // The mirror view on a helper thread, so that it adds little to the frame's
-                // latency (the features are computed on the calling thread alone otherwise).
-                let mut mirrored = self.input.clone();
-                mirror_planes(&mut mirrored, s);
-                let (plain, flipped) = self.engine.frame_pair(&self.input, &mirrored, s, &self.helper);
-                push_ring(&mut self.ring, plain, span);
-                push_ring(ring, flipped, span);
-            }
-        }
-        if self.ring.len() < span {
-            return None;
-        }
-        let (p, t, stride) = (self.engine.feature_dim(), self.config.frames, self.config.frame_stride);
-        let mut windows = Vec::with_capacity(2 * t * p);
-        let rings = std::iter::once(&self.ring).chain(self.mirrored.as_ref().map(|(r, _)| r));
-        for ring in rings.clone() {
-            for i in (0..span).step_by(stride) {
-                windows.extend_from_slice(&ring[i]);
-            }
-        }
-        let views = rings.count();
-        let x = Tensor::<3>::from_data(TensorData::new(windows, [views, t, p]), &self.device);
-        let mut logits = values(self.net.classify(x));
-        if let Some((_, mirror)) = &self.mirrored {
-            let (plain, flipped) = logits.split_at_mut(mirror.len());
-            average_mirrored(plain, flipped, mirror);
-            logits.truncate(mirror.len());
-        }
+        let plain = self.view.push(&self.input);
+        let Some(m) = &mut self.mirror else {
+            return plain.map(|l| softmax_row(&l));
+        };
+        let mirrored = m.take();
+        m.post(&self.input, s);
+        let (mut logits, mirrored) = (plain?, mirrored?);
+        average_mirrored(&mut logits, &mirrored, &m.classes);
         Some(softmax_row(&logits))
     }
-}
-
-/// Appends a frame's features, dropping the oldest beyond `span`.
-fn push_ring(ring: &mut VecDeque<Vec<f32>>, feat: Vec<f32>, span: usize) {
-    if ring.len() == span {
-        ring.pop_front();
-    }
-    ring.push_back(feat);
 }

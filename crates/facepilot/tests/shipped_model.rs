@@ -77,8 +77,9 @@ fn the_shipped_model_meets_the_targets_on_unseen_subjects() {
 }
 
 /// With `flip_average` the stream gives, on every window, the mean of the window's logits and
-/// its mirror image's with the blinks read back: on a left blink, where the mirror alone reads
-/// a right one (so a missing or wrong swap would split the two).
+/// those of the mirror image of the window a frame earlier, with the blinks read back: on a
+/// left blink, where the mirror alone reads a right one (so a missing or wrong swap would split
+/// the two). The first probabilities come a frame later than with one view.
 #[test]
 fn the_mirror_average_reads_a_left_blink_as_left() {
     let (mut config, net) = Gba::load(&model_dir().join("model.safetensors"), &cpu()).unwrap();
@@ -98,13 +99,18 @@ fn the_mirror_average_reads_a_left_blink_as_left() {
     while let Some(f) = src.next_frame().unwrap() {
         let out = pipeline.process(&f);
         crops.push(out.crop.expect("the true face box gives a crop"));
-        let Some(p) = out.probabilities else { continue };
         let n = crops.len();
-        let mut x = vec![0f32; t * plane];
-        for (k, i) in (n - span..n).step_by(stride).enumerate() {
-            facepilot_data::preprocess::normalise_into(&crops[i], s, &mut x[k * plane..(k + 1) * plane]);
-        }
-        let mut want = logits(x.clone());
+        assert_eq!(out.probabilities.is_some(), n > span, "frame {n}");
+        let Some(p) = out.probabilities else { continue };
+        let window = |end: usize| {
+            let mut x = vec![0f32; t * plane];
+            for (k, i) in (end - span..end).step_by(stride).enumerate() {
+                facepilot_data::preprocess::normalise_into(&crops[i], s, &mut x[k * plane..(k + 1) * plane]);
+            }
+            x
+        };
+        let mut want = logits(window(n));
+        let mut x = window(n - 1);
         mirror_planes(&mut x, s);
         let mirrored = logits(x);
         mirror_right = mirror_right.max(softmax_row(&mirrored)[right]);

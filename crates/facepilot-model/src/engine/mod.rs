@@ -230,24 +230,6 @@ impl FrameEngine {
         matvec(&self.proj_w, Some(&self.proj_b), &pooled, self.proj_dim)
     }
 
-    /// Features of two `[3, s, s]` frames at once: `a` on this thread, `b` on `pool`'s first
-    /// helper (on this thread too if it has none). For a frame and its mirror image, so that
-    /// the second view adds little to the frame's latency.
-    pub fn frame_pair(&self, a: &[f32], b: &[f32], s: usize, pool: &SpinPool) -> (Vec<f32>, Vec<f32>) {
-        if pool.width() < 2 {
-            return (self.frame_with(a, s, None), self.frame_with(b, s, None));
-        }
-        let slots = [std::sync::Mutex::new(Vec::new()), std::sync::Mutex::new(Vec::new())];
-        pool.run(&|i| {
-            if let Some(slot) = slots.get(i) {
-                let f = self.frame_with(if i == 0 { a } else { b }, s, None);
-                *slot.lock().unwrap_or_else(|e| e.into_inner()) = f;
-            }
-        });
-        let [a, b] = slots.map(|m| m.into_inner().unwrap_or_else(|e| e.into_inner()));
-        (a, b)
-    }
-
     /// Features of `n` frames `[n, 3, s, s]` → `[n · proj_dim]`; frames run in parallel,
     /// a single frame splits its larger layers over the threads instead.
     pub fn frames(&self, frames: &[f32], n: usize, s: usize) -> Vec<f32> {

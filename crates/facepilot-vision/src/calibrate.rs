@@ -55,11 +55,6 @@ impl Calibration {
         Self { seconds, started_us: None, peaks: vec![0.0; classes], frames: 0 }
     }
 
-    /// Its length, seconds.
-    pub fn seconds(&self) -> f64 {
-        self.seconds
-    }
-
     /// Frames observed so far.
     pub fn frames(&self) -> usize {
         self.frames

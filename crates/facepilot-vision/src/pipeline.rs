@@ -85,11 +85,6 @@ impl Pipeline {
         self
     }
 
-    /// Whether calibration is still under way.
-    pub fn calibrating(&self) -> bool {
-        self.calibration.is_some()
-    }
-
     /// Keep each frame's crop in its output (for a GUI or a recording).
     pub fn keep_crops(mut self, yes: bool) -> Self {
         self.keep_crop = yes;

@@ -211,6 +211,11 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
     };
     let mut source = facepilot_vision::source::open(spec, &opts).with_context(|| format!("opening {spec}"))?;
     let mode = if a.true_face { FaceMode::Truth } else { FaceMode::Detector { every: 3 } };
+    anyhow::ensure!(
+        a.calibrate.is_finite() && a.calibrate >= 0.0,
+        "--calibrate {}: give the seconds of calibration, 0 or more",
+        a.calibrate
+    );
     let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
     eprintln!("{} → {} (model {})", source.describe(), a.connect, a.model.display());
     if a.calibrate > 0.0 {

@@ -131,6 +131,11 @@ fn drive(a: DemoArgs, addr: &str, rt: &tokio::runtime::Handle, gui: Option<super
         FaceArg::Detector => FaceMode::Detector { every: a.detect_every },
         FaceArg::Truth => FaceMode::Truth,
     };
+    anyhow::ensure!(
+        a.calibrate.is_finite() && a.calibrate >= 0.0,
+        "--calibrate {}: give the seconds of calibration, 0 or more",
+        a.calibrate
+    );
     // The calibration starts once the first window is full.
     let calibration_s = if a.calibrate > 0.0 { a.calibrate + config.window_span() as f64 / 30.0 } else { 0.0 };
     let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);

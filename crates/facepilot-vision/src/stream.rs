@@ -82,6 +82,16 @@ enum Job {
     Reset,
 }
 
+impl Job {
+    /// The frame it carries, if any (what a failed send hands back).
+    fn into_frame(self) -> Option<Vec<f32>> {
+        match self {
+            Job::Frame(x) => Some(x),
+            Job::Reset => None,
+        }
+    }
+}
+
 /// The worker's two ends: frames in, each mirrored window's logits (once its ring is full) out.
 type Worker = (Sender<Job>, Receiver<Option<Vec<f32>>>);
 
@@ -140,13 +150,7 @@ impl Mirror {
         let mut mirrored = input.to_vec();
         mirror_planes(&mut mirrored, s);
         let unsent = match &self.worker {
-            Some((jobs, _)) => match jobs.send(Job::Frame(mirrored)) {
-                Ok(()) => None,
-                Err(e) => match e.0 {
-                    Job::Frame(x) => Some(x),
-                    Job::Reset => None,
-                },
-            },
+            Some((jobs, _)) => jobs.send(Job::Frame(mirrored)).err().and_then(|e| e.0.into_frame()),
             None => Some(mirrored),
         };
         self.in_flight = unsent.is_none();

@@ -85,7 +85,7 @@ fn the_mirror_average_reads_a_left_blink_as_left() {
     let (mut config, net) = Gba::load(&model_dir().join("model.safetensors"), &cpu()).unwrap();
     config.flip_average = Some(true);
     let (s, t, stride) = (config.image_size, config.frames, config.frame_stride);
-    let (span, plane) = ((t - 1) * stride + 1, 3 * s * s);
+    let (span, plane) = (config.window_span(), 3 * s * s);
     let classes = config.classes();
     let id = |n: &str| classes.iter().position(|c| c == n).unwrap();
     let (left, right) = (id("blink_left"), id("blink_right"));

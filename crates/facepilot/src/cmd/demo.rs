@@ -137,7 +137,11 @@ fn drive(a: DemoArgs, addr: &str, rt: &tokio::runtime::Handle, gui: Option<super
         a.calibrate
     );
     // The calibration starts once the first window is full.
-    let calibration_s = if a.calibrate > 0.0 { a.calibrate + config.window_span() as f64 / 30.0 } else { 0.0 };
+    let calibration_s = if a.calibrate > 0.0 {
+        a.calibrate + config.window_span() as f64 / f64::from(facepilot_data::clip::FPS)
+    } else {
+        0.0
+    };
     let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
     let (mut script, pilot) = match &a.script {
         Some(p) => {

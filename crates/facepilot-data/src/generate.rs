@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use crate::clip::ClipSpec;
 use crate::face::Identity;
 use crate::gestures::CLASSES;
+use crate::rng::Rng;
 
 /// What to generate.
 #[derive(Debug, Clone)]
@@ -28,6 +29,9 @@ pub struct GenConfig {
     pub seed: u64,
     /// The fraction of subjects with a beard, if not the usual one (`face::BEARD_CHANCE`).
     pub beards: Option<f32>,
+    /// The fraction of clips whose background takes the colour of the lower face's edge
+    /// (`Scene::camouflage`); 0 leaves every clip as it was.
+    pub camouflage: f32,
     /// Only these classes (DESIGN §2 names), if not all; a clip is the same as in a full set.
     pub classes: Option<Vec<String>>,
 }
@@ -90,7 +94,7 @@ pub fn generate(c: &GenConfig, mut progress: impl FnMut(usize, usize)) -> Result
         for &(class, name) in &chosen {
             for k in 0..c.clips_per_class as u64 {
                 let clip_id = format!("s{subject:04}_{name}_{k:03}");
-                let spec = clip_spec(class, subject, c.frames, c.seed, k, c.beards);
+                let spec = clip_spec(class, subject, c.frames, c.seed, k, c.beards, c.camouflage);
                 let dir = c.out.join(name).join(&clip_id);
                 std::fs::create_dir_all(&dir).map_err(io(&dir))?;
                 for t in 0..c.frames {
@@ -114,11 +118,27 @@ pub fn generate(c: &GenConfig, mut progress: impl FnMut(usize, usize)) -> Result
     Ok(done)
 }
 
-/// The clip `k` of `class` for `subject`, its face bearded at the chance `beards` if given.
-fn clip_spec(class: usize, subject: u64, frames: usize, seed: u64, k: u64, beards: Option<f32>) -> ClipSpec {
+/// The clip `k` of `class` for `subject`, its face bearded at the chance `beards` if given, its
+/// background the colour of the face's edge at the chance `camouflage`.
+fn clip_spec(
+    class: usize,
+    subject: u64,
+    frames: usize,
+    seed: u64,
+    k: u64,
+    beards: Option<f32>,
+    camouflage: f32,
+) -> ClipSpec {
     let mut spec = ClipSpec::new(class, subject, frames, seed, k);
     if let Some(p) = beards {
         spec.scene.identity = Identity::with_beard_chance(subject, p);
+    }
+    if camouflage > 0.0 {
+        // A stream of its own, so that every other draw of the clip stays as it was.
+        let mut r = Rng::derive(seed ^ 0xCA40, subject.wrapping_mul(31) + class as u64, k);
+        if r.chance(camouflage) {
+            spec.scene.camouflage(&mut r);
+        }
     }
     spec
 }
@@ -135,7 +155,7 @@ pub fn contact_sheet(
 ) -> image::RgbImage {
     let mut sheet = image::RgbImage::new((frames * size) as u32, (CLASSES.len() * size) as u32);
     for (class, _) in CLASSES.iter().enumerate() {
-        let spec = clip_spec(class, subject + class as u64, clip_frames, seed, 0, beards);
+        let spec = clip_spec(class, subject + class as u64, clip_frames, seed, 0, beards, 0.0);
         // Frames spread over the gesture, centred on its apex.
         let apex = spec.timing.apex();
         for j in 0..frames {

@@ -107,6 +107,16 @@ impl Scene {
         }
     }
 
+    /// Repaints the background near the colour of the lower face's edge (the beard's, else the
+    /// skin's), so that the jaw's outline all but vanishes: a light beard before a wall of nearly
+    /// its colour, which otherwise reads as a widened lower face (`gen --camouflage`).
+    pub fn camouflage(&mut self, rng: &mut Rng) {
+        let id = &self.identity;
+        let base = id.beard.map_or(id.skin, |b| b.tone);
+        let near = |r: &mut Rng| base.map(|c| (c * r.range(0.8, 1.2) + r.range(-0.04, 0.04)).clamp(0.02, 0.98));
+        self.background = [near(rng), near(rng)];
+    }
+
     fn background_at(&self, x: f32, y: f32) -> [f32; 3] {
         for c in self.clutter.iter().rev() {
             match *c {
@@ -484,6 +494,26 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn camouflage_paints_the_background_the_colour_of_the_beard_or_else_the_skin() {
+        for seed in 0..40 {
+            let mut scene = Scene::new(Identity::with_beard_chance(seed, 0.5), &mut Rng::new(seed));
+            let before = scene.clone();
+            scene.camouflage(&mut Rng::new(seed + 1));
+            let id = &scene.identity;
+            let base = id.beard.map_or(id.skin, |b| b.tone);
+            for end in scene.background {
+                for k in 0..3 {
+                    assert!((end[k] - base[k]).abs() <= 0.2 * base[k] + 0.05, "seed {seed}: {end:?} against {base:?}");
+                }
+            }
+            // Only the background: the face, light and framing stay.
+            let e = face("neutral");
+            assert_eq!(scene.shade(0.1, 0.5, &e), before.shade(0.1, 0.5, &e));
+            assert_eq!((scene.center, scene.scale, scene.noise), (before.center, before.scale, before.noise));
         }
     }
 }

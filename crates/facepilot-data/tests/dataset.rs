@@ -17,6 +17,7 @@ fn make_set(dir: &Path, subjects: usize, frames: usize) {
         size: 32,
         seed: 3,
         beards: None,
+        camouflage: 0.0,
         classes: None,
     };
     generate(&c, |_, _| {}).unwrap();

@@ -32,6 +32,7 @@ fn the_same_seed_gives_the_same_bytes_and_another_seed_does_not() {
             size: 32,
             seed,
             beards: None,
+            camouflage: 0.0,
             classes: None,
         };
         assert_eq!(generate(&c, |_, _| {}).unwrap(), 22);
@@ -56,6 +57,7 @@ fn a_class_subset_holds_the_same_clips_as_the_full_set_and_a_wrong_name_is_an_er
         size: 32,
         seed: 5,
         beards: None,
+        camouflage: 0.0,
         classes,
     };
     generate(&config(full.path(), None), |_, _| {}).unwrap();

@@ -451,6 +451,19 @@ fn cosine_lr(opts: &TrainOptions, epoch: usize) -> f64 {
     lo + 0.5 * (opts.lr - lo) * (1.0 + (std::f64::consts::PI * x).cos())
 }
 
+/// The state of a run that has done no epoch yet.
+fn fresh_state(opts: &TrainOptions) -> RunState {
+    RunState {
+        epochs_done: 0,
+        best_val_loss: f64::INFINITY,
+        best_epoch: 0,
+        bad_epochs: 0,
+        history: Vec::new(),
+        stopped_early: false,
+        options: opts.clone(),
+    }
+}
+
 /// The network a run starts from.
 pub enum Init {
     /// PyTorch's default initialisation (seeded by burn).
@@ -459,6 +472,9 @@ pub enum Init {
     Backbone(PathBuf),
     /// Go on from the run folder's `last.safetensors` and `state.json`.
     Resume,
+    /// Fine-tune a trained model (its `model.safetensors` or any checkpoint): its weights, a new
+    /// run (epochs, early stopping and the learning rate's schedule start again), no pre-training.
+    Model(PathBuf),
 }
 
 /// The clips of a run: training clips of one set, validation clips of another (or the same).
@@ -558,6 +574,18 @@ pub fn train_run(
             });
             (net.train(), state)
         }
+        Init::Model(p) => {
+            let (cfg, net) = Gba::load(&p, &device)?;
+            // The inference switches are not the network: a model whose config sets them still fits.
+            if (GbaConfig { flip_average: config.flip_average, ..cfg.clone() }) != *config {
+                return Err(TrainError::Options(format!(
+                    "{}: the model is not the network these options ask for ({cfg:?}); give the options it was \
+                     trained with (--width, --size, --frames, --stride, --classes)",
+                    p.display()
+                )));
+            }
+            (net.train(), fresh_state(opts))
+        }
         other => {
             let mut net = Gba::new(config, &device)?;
             if let Init::Backbone(p) = other {
@@ -578,16 +606,7 @@ pub fn train_run(
                     &mut |e| progress(Progress::Pretrain(e)),
                 );
             }
-            let state = RunState {
-                epochs_done: 0,
-                best_val_loss: f64::INFINITY,
-                best_epoch: 0,
-                bad_epochs: 0,
-                history: Vec::new(),
-                stopped_early: false,
-                options: opts.clone(),
-            };
-            (net.train(), state)
+            (net.train(), fresh_state(opts))
         }
     };
     let mut best = model.valid();

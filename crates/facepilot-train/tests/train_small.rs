@@ -1,5 +1,5 @@
 //! A short, real training run on a small generated set: validation accuracy must rise well
-//! above chance, and `--resume` goes on from where it stopped. (The shipped model's full recipe
+//! above chance, `--resume` goes on from where it stopped, and `--init-model` fine-tunes it. (The shipped model's full recipe
 //! is in models/README.md.)
 
 use facepilot_data::generate::{GenConfig, generate};
@@ -7,7 +7,7 @@ use facepilot_model::GbaConfig;
 use facepilot_train::{ClipSet, Init, RunData, TrainOptions, train_run};
 
 #[test]
-fn a_short_training_run_rises_well_above_chance_and_resumes_where_it_stopped() {
+fn a_short_training_run_rises_well_above_chance_resumes_where_it_stopped_and_fine_tunes() {
     let dir = tempfile::tempdir().unwrap();
     let make = |out: &str, subjects, first, seed| {
         let c = GenConfig {
@@ -19,6 +19,7 @@ fn a_short_training_run_rises_well_above_chance_and_resumes_where_it_stopped() {
             size: 48,
             seed,
             beards: None,
+            camouflage: 0.0,
             classes: None,
         };
         generate(&c, |_, _| {}).unwrap();
@@ -95,4 +96,20 @@ fn a_short_training_run_rises_well_above_chance_and_resumes_where_it_stopped() {
     let ran = out.state.epochs_done - 8;
     // Epoch 9 either beats the best (and epoch 10 runs) or is the fourth bad one (and stops).
     assert!((ran == 1 && out.state.best_epoch <= 8) || (ran == 2 && out.state.best_epoch >= 9), "{:?}", out.state);
+
+    // Fine-tuning: a new run from the trained weights starts at their level, and counts its
+    // epochs from 1.
+    let tuned = dir.path().join("tuned");
+    let short = TrainOptions { epochs: 1, pretrain_epochs: 0, lr: 1e-4, ..opts.clone() };
+    let data = RunData { set: &set, train: &train, val_set: &val, val: &val_idx };
+    let out = train_run(data, &config, &short, &tuned, Init::Model(run.join("best.safetensors")), &mut |_| {}).unwrap();
+    assert_eq!(out.state.history.len(), 1);
+    assert!(out.state.history[0].val_acc >= best - 0.15, "fine-tuned {:?} from a best of {best:.3}", out.state.history);
+    // A model that is not the network asked for is an error naming the options to give.
+    let other = config.clone().with_hidden(16);
+    let data = RunData { set: &set, train: &train, val_set: &val, val: &val_idx };
+    let e = train_run(data, &other, &short, &tuned, Init::Model(run.join("best.safetensors")), &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("--width") && e.contains("best.safetensors"), "{e}");
 }

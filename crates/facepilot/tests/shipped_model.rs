@@ -39,6 +39,7 @@ fn evaluate_unseen() -> Evaluation {
         size: config.image_size,
         seed: 4242,
         beards: None,
+        camouflage: 0.0,
         classes: None,
     };
     generate(&c, |_, _| {}).unwrap();

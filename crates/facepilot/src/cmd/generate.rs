@@ -35,6 +35,10 @@ pub struct GenArgs {
     /// Fraction of the subjects with a beard, 0–1 (default: about a third, as drawn per identity).
     #[arg(long)]
     beards: Option<f32>,
+    /// Fraction of the clips, 0–1, whose background takes the colour of the face's lower edge
+    /// (the beard's, else the skin's), the jaw's outline all but lost against it (default: 0).
+    #[arg(long, default_value_t = 0.0)]
+    camouflage: f32,
     /// Only these classes (comma-separated), e.g. `neutral` for more resting faces; each clip is
     /// the one a full set with the same seed would have.
     #[arg(long, value_delimiter = ',')]
@@ -56,6 +60,11 @@ pub fn run(a: GenArgs) -> Result<()> {
     if let Some(b) = a.beards {
         anyhow::ensure!((0.0..=1.0).contains(&b), "--beards must be a fraction from 0 to 1, not {b}");
     }
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&a.camouflage),
+        "--camouflage must be a fraction from 0 to 1, not {}",
+        a.camouflage
+    );
     if let Some(p) = &a.contact_sheet {
         contact_sheet(a.first_subject, a.seed, 8, a.frames.max(16), a.size, a.beards)
             .save(p)
@@ -69,6 +78,7 @@ pub fn run(a: GenArgs) -> Result<()> {
         frames: a.frames,
         size: a.size,
         beards: a.beards,
+        camouflage: a.camouflage,
         classes: a.classes.clone(),
         seed: a.seed,
     };

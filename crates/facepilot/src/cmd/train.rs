@@ -78,6 +78,11 @@ pub struct TrainArgs {
     /// Start the backbone from a bare timm GhostNet safetensors file.
     #[arg(long)]
     init_backbone: Option<PathBuf>,
+    /// Fine-tune a trained model: a model folder (its model.safetensors) or a checkpoint file. A
+    /// new run in --out from its weights, with no frame pre-training; the other options must
+    /// describe its network (--width, --size, --frames, --stride, --classes).
+    #[arg(long, conflicts_with_all = ["init_backbone", "resume"])]
+    init_model: Option<PathBuf>,
     /// Go on from the run folder's last checkpoint (Adam's moments restart).
     #[arg(long)]
     resume: bool,
@@ -228,7 +233,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         seed: a.seed,
         augment: !a.no_augment,
         steps_per_epoch: a.steps_per_epoch,
-        pretrain_epochs: if a.resume { 0 } else { a.pretrain_epochs },
+        pretrain_epochs: if a.resume || a.init_model.is_some() { 0 } else { a.pretrain_epochs },
         idle_windows: a.idle_windows,
         neutral_weight: a.neutral_weight,
         shards: a.shards.max(1),
@@ -237,10 +242,20 @@ pub fn run(a: TrainArgs) -> Result<()> {
         Split::Subject => SplitKind::Subject,
         Split::Stratified => SplitKind::Stratified,
     };
-    let init = || match (&a.init_backbone, a.resume) {
-        (_, true) => Init::Resume,
-        (Some(p), false) => Init::Backbone(p.clone()),
-        (None, false) => Init::Fresh,
+    let init_model = a.init_model.as_ref().map(|p| if p.is_dir() { p.join("model.safetensors") } else { p.clone() });
+    if let Some(p) = &init_model
+        && !p.is_file()
+    {
+        bail!(
+            "--init-model {}: no such model (a model folder with model.safetensors, or a checkpoint file)",
+            p.display()
+        );
+    }
+    let init = || match (&init_model, &a.init_backbone, a.resume) {
+        (_, _, true) => Init::Resume,
+        (Some(p), _, false) => Init::Model(p.clone()),
+        (None, Some(p), false) => Init::Backbone(p.clone()),
+        (None, None, false) => Init::Fresh,
     };
     let all: Vec<usize> = (0..set.clips.len()).collect();
     let tty = std::io::stderr().is_terminal();

@@ -44,6 +44,9 @@ pub struct FrameOutput {
     pub crop: Option<Vec<u8>>,
     /// Time spent on this frame (face, crop, recognizer, events), µs.
     pub processing_us: u64,
+    /// Time the recognizer's worker spent on the frame before (the mirror view of
+    /// `flip_average`, off this thread), µs; 0 without one.
+    pub background_us: u64,
     /// Whether the user's calibration is still under way (no gesture fires meanwhile).
     pub calibrating: bool,
     /// On the frame that ended the calibration: what it changed.
@@ -101,6 +104,12 @@ impl Pipeline {
         self.events.thresholds()
     }
 
+    /// Lets the recognizer's background work on the last frame start (the mirror view, with
+    /// `flip_average`): call it once the frame's commands are sent, so that it does not delay them.
+    pub fn frame_done(&mut self) {
+        self.recognizer.flush();
+    }
+
     /// Runs one frame.
     pub fn process(&mut self, f: &Frame) -> FrameOutput {
         let t0 = Instant::now();
@@ -153,6 +162,7 @@ impl Pipeline {
             }
             None => self.recognizer.reset(),
         }
+        let background_us = if face.is_some() { self.recognizer.background_us() } else { 0 };
         FrameOutput {
             index: f.index,
             captured_at_us: t,
@@ -162,6 +172,7 @@ impl Pipeline {
             events,
             crop: crop_out,
             processing_us: t0.elapsed().as_micros() as u64,
+            background_us,
             calibrating: self.calibration.is_some(),
             calibrated,
         }

@@ -50,6 +50,8 @@ pub struct SessionLog {
     pub frame_times: Vec<u64>,
     /// Recognizer time per frame, µs.
     pub processing_us: Vec<u64>,
+    /// Recognizer time off the loop's thread (the mirror view), µs in all.
+    pub background_us: u64,
     /// Wall time of the session, s.
     pub wall_s: f64,
     /// Face-lost stops.
@@ -111,7 +113,7 @@ pub struct Summary {
     pub apex_to_executed_ms: Option<Percentiles>,
     /// Recognizer time per frame (face, crop, features, classify, events), ms.
     pub recognizer_ms: Option<Percentiles>,
-    /// Share of one core the recognizer used (of 2 cores: half this).
+    /// Share of one core the recognizer used, its worker's time included (of 2 cores: half this).
     pub recognizer_core_share: f64,
     /// The course's time, s (when finished).
     pub course_time_s: Option<f64>,
@@ -179,7 +181,7 @@ pub fn summarise(log: &SessionLog, performances: Option<&[Performance]>) -> Summ
         log.sent.iter().map(|s| s.sent_at_us.saturating_sub(s.captured_at_us) as f64 / 1e3).collect();
     let rtts: Vec<f64> = log.acks.values().map(|a| a.round_trip_us as f64 / 1e3).collect();
     let proc_ms: Vec<f64> = log.processing_us.iter().map(|&u| u as f64 / 1e3).collect();
-    let busy_s = log.processing_us.iter().sum::<u64>() as f64 / 1e6;
+    let busy_s = (log.processing_us.iter().sum::<u64>() + log.background_us) as f64 / 1e6;
     Summary {
         gestures_performed: perf.len(),
         executed_ratio: if perf.is_empty() { 0.0 } else { executed as f64 / perf.len() as f64 },

@@ -3,11 +3,11 @@
 //! every new frame classifies the window that ends on it.
 //!
 //! A config with `flip_average` also runs the mirror view: a worker thread takes each frame's
-//! mirrored input once the frame's own work is done (while the loop sends its command and waits
-//! for the next frame), computes its features into a ring of its own and classifies the
-//! mirrored window ending there. Each window's logits are averaged with those of the mirrored
-//! window ending one frame earlier, ready by then, so the mirror view adds little to a frame's
-//! latency. `eval` scores it the same way.
+//! mirrored input once the loop has sent the frame's commands ([`StreamingRecognizer::flush`]),
+//! computes its features into a ring of its own while the loop waits for the next frame, and
+//! classifies the mirrored window ending there. Each window's logits are averaged with those of
+//! the mirrored window ending one frame earlier, ready by then, so the mirror view adds little to
+//! a frame's latency. `eval` scores it the same way.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -92,8 +92,12 @@ impl Job {
     }
 }
 
-/// The worker's two ends: frames in, each mirrored window's logits (once its ring is full) out.
-type Worker = (Sender<Job>, Receiver<Option<Vec<f32>>>);
+/// What the worker hands back for a frame: the mirrored window's logits (once its ring is
+/// full) and the microseconds it worked on it.
+type Done = (Option<Vec<f32>>, u64);
+
+/// The worker's two ends: frames in, what each gave out.
+type Worker = (Sender<Job>, Receiver<Done>);
 
 /// The mirror view, on a worker thread one frame behind (or here, if none could start).
 struct Mirror {
@@ -103,8 +107,12 @@ struct Mirror {
     /// Without a worker: the view itself, run on the calling thread.
     inline: View,
     in_flight: bool,
+    /// This frame's mirrored input, until `flush` hands it over.
+    staged: Option<Vec<f32>>,
     /// The mirrored window's logits ready for the next frame.
     ready: Option<Vec<f32>>,
+    /// Time the view's work that ended during this `push` took, µs.
+    busy_us: u64,
 }
 
 impl Mirror {
@@ -116,7 +124,9 @@ impl Mirror {
             for job in inbox {
                 match job {
                     Job::Frame(x) => {
-                        if outbox.send(view.push(&x)).is_err() {
+                        let t0 = std::time::Instant::now();
+                        let logits = view.push(&x);
+                        if outbox.send((logits, t0.elapsed().as_micros() as u64)).is_err() {
                             break;
                         }
                     }
@@ -129,7 +139,9 @@ impl Mirror {
             worker: spawned.is_ok().then_some((jobs, done)),
             inline: View::new(engine, net.clone(), config),
             in_flight: false,
+            staged: None,
             ready: None,
+            busy_us: 0,
         }
     }
 
@@ -138,17 +150,27 @@ impl Mirror {
         if self.in_flight {
             self.in_flight = false;
             match self.worker.as_ref().map(|(_, done)| done.recv()) {
-                Some(Ok(logits)) => self.ready = logits,
+                Some(Ok((logits, us))) => {
+                    self.ready = logits;
+                    self.busy_us += us;
+                }
                 _ => self.worker = None, // it stopped: the view runs here from now on
             }
         }
         self.ready.take()
     }
 
-    /// Hands over this frame's mirrored input, once the frame's own work is done.
-    fn post(&mut self, input: &[f32], s: usize) {
+    /// Keeps this frame's mirrored input for `flush`.
+    fn stage(&mut self, input: &[f32], s: usize) {
         let mut mirrored = input.to_vec();
         mirror_planes(&mut mirrored, s);
+        self.staged = Some(mirrored);
+    }
+
+    /// Hands the staged input to the worker. Waking it can cost the calling thread its core for
+    /// a millisecond or two, which is why this waits until the frame's commands are out.
+    fn flush(&mut self) {
+        let Some(mirrored) = self.staged.take() else { return };
         let unsent = match &self.worker {
             Some((jobs, _)) => jobs.send(Job::Frame(mirrored)).err().and_then(|e| e.0.into_frame()),
             None => Some(mirrored),
@@ -156,11 +178,14 @@ impl Mirror {
         self.in_flight = unsent.is_none();
         if let Some(mirrored) = unsent {
             self.worker = None;
+            let t0 = std::time::Instant::now();
             self.ready = self.inline.push(&mirrored);
+            self.busy_us += t0.elapsed().as_micros() as u64;
         }
     }
 
     fn reset(&mut self) {
+        self.staged = None;
         let _ = self.take();
         if let Some((jobs, _)) = &self.worker {
             let _ = jobs.send(Job::Reset);
@@ -201,17 +226,36 @@ impl StreamingRecognizer {
         }
     }
 
+    /// Time the mirror view's work that ended during the last `push` took (on the frame before,
+    /// off the calling thread), µs; 0 without `flip_average`: for the recognizer's share of the CPU.
+    pub fn background_us(&self) -> u64 {
+        self.mirror.as_ref().map_or(0, |m| m.busy_us)
+    }
+
+    /// Starts the mirror view's work on the last frame pushed (with `flip_average`; otherwise
+    /// nothing): call it once the frame's commands are sent. Without it the next `push` does it.
+    pub fn flush(&mut self) {
+        if let Some(m) = &mut self.mirror {
+            m.flush();
+        }
+    }
+
     /// Takes a face crop (`size × size` RGB); returns the class probabilities of the window
     /// ending on it, once enough frames are in.
     pub fn push(&mut self, crop: &[u8]) -> Option<Vec<f32>> {
         let s = self.config.image_size;
         normalise_into(crop, s, &mut self.input);
+        if let Some(m) = &mut self.mirror {
+            m.busy_us = 0;
+            // A caller that did not flush the last frame: hand it over now, to run beside this one.
+            m.flush();
+        }
         let plain = self.view.push(&self.input);
         let Some(m) = &mut self.mirror else {
             return plain.map(|l| softmax_row(&l));
         };
         let mirrored = m.take();
-        m.post(&self.input, s);
+        m.stage(&self.input, s);
         let (mut logits, mirrored) = (plain?, mirrored?);
         average_mirrored(&mut logits, &mirrored, &m.classes);
         Some(softmax_row(&logits))

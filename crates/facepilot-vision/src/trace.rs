@@ -87,6 +87,7 @@ mod tests {
             events: vec![],
             crop: None,
             processing_us: 0,
+            background_us: 0,
             calibrating: false,
             calibrated: None,
         };

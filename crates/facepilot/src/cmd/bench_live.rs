@@ -70,14 +70,16 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
     {
         let mut p = Pipeline::new(config.clone(), &net, &profile, mode).map_err(anyhow::Error::msg)?;
         let mut src = SyntheticSource::new(90_010, 5, &script, b.frames as f32 / 30.0, 160, Pace::Fast);
-        let (mut render, mut proc) = (Vec::new(), Vec::new());
+        let (mut render, mut proc, mut background_us) = (Vec::new(), Vec::new(), 0u64);
         let t0 = Instant::now();
         loop {
             let r0 = Instant::now();
             let Some(f) = src.next_frame()? else { break };
             render.push(r0.elapsed().as_secs_f64() * 1e3);
             let out = p.process(&f);
+            p.frame_done();
             proc.push(out.processing_us as f64 / 1e3);
+            background_us += out.background_us;
         }
         let wall = t0.elapsed().as_secs_f64();
         let n = proc.len();
@@ -89,7 +91,8 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
             "render_ms": {"p50": percentile(&render, 0.5)},
             "recognizer_max_fps": 1e3 * n as f64 / sum,
             "end_to_end_fps": n as f64 / wall,
-            "core_share_at_30fps": sum / n as f64 * 30.0 / 1e3,
+            // The mirror view's worker (flip_average) counts too.
+            "core_share_at_30fps": (sum + background_us as f64 / 1e3) / n as f64 * 30.0 / 1e3,
         }));
     }
     // classify alone (the per-frame clip head), to weigh classifying every frame.

@@ -103,6 +103,7 @@ pub fn run_loop(
             log.calibration = Some(changes.clone());
         }
         log.processing_us.push(out.processing_us);
+        log.background_us += out.background_us;
         if let Some(t) = trace.as_mut() {
             t.write(&frame, &out)?;
         }
@@ -166,6 +167,7 @@ pub fn run_loop(
                 sent_at_us,
             });
         }
+        pipeline.frame_done();
         while let Some(ev) = client.try_event() {
             match ev {
                 ClientEvent::Ack { ack, command, round_trip_us, .. } => {

@@ -58,8 +58,9 @@ fn evaluate_unseen() -> Evaluation {
 fn the_shipped_model_keeps_its_accuracy_on_unseen_subjects() {
     let e = evaluate_unseen();
     let report = e.markdown();
-    // Measured on this set: 98.91 % accuracy, lowest recall 94 % (lip_bite), neutral taken for
-    // a gesture 0 % (with `flip_average`: 99.27 %, 92 % (lip_bite, 46 of 50), 0 %).
+    // Measured on this set with the shipped config (`flip_average` on): 99.27 % accuracy, lowest
+    // recall 92 % (lip_bite, 46 of 50), neutral taken for a gesture 0 % (one view: 98.91 %, 94 %
+    // (lip_bite), 0 %).
     assert!(e.accuracy >= 0.97, "accuracy {:.4}\n{report}", e.accuracy);
     assert!(e.min_recall.1 >= 0.88, "recall of {} is {:.3}\n{report}", e.min_recall.0, e.min_recall.1);
     assert!(e.neutral_as_gesture.unwrap() <= 0.04, "neutral taken for a gesture\n{report}");

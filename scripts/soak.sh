@@ -6,7 +6,8 @@
 #   scripts/soak.sh [--model DIR] [--profile FILE] [--calibrate S] [--seconds S] [SUBJECT ...]
 #
 # Default: the shipped model, 100 s for each of the subjects 90000-90005 (10 minutes in all).
-# --calibrate S: each run first calibrates S seconds on the resting face (as `demo --calibrate`).
+# --calibrate S: each run first calibrates S seconds on the resting face (`demo --calibrate`;
+# its default, 5 s, when not given; 0: none).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 model=models/default profile=() calibrate=() seconds=100 subjects=()

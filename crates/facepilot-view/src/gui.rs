@@ -203,13 +203,18 @@ fn live_view(ui: &mut egui::Ui, s: &MonitorState, tex: Option<egui::TextureId>, 
                 DIM,
             );
         }
-        if s.face_lost && s.frame.is_some() {
+        let banner = match (s.face_lost, s.calibrating) {
+            (true, _) => Some(("FACE LOST -> STOP", egui::Color32::from_rgba_unmultiplied(160, 20, 20, 220))),
+            (false, true) => Some(("CALIBRATING", egui::Color32::from_rgba_unmultiplied(150, 100, 0, 220))),
+            _ => None,
+        };
+        if let Some((text, colour)) = banner.filter(|_| s.frame.is_some()) {
             let band = egui::Rect::from_min_size(rect.min + egui::vec2(0.0, side - 30.0), egui::vec2(side, 30.0));
-            painter.rect_filled(band, 0.0, egui::Color32::from_rgba_unmultiplied(160, 20, 20, 220));
+            painter.rect_filled(band, 0.0, colour);
             painter.text(
                 band.center(),
                 egui::Align2::CENTER_CENTER,
-                "FACE LOST -> STOP",
+                text,
                 egui::FontId::proportional(18.0),
                 egui::Color32::WHITE,
             );
@@ -245,6 +250,9 @@ fn gesture(ui: &mut egui::Ui, s: &MonitorState) {
         _ => egui::RichText::new("looking for a face").color(DIM),
     };
     ui.label(face.small());
+    if s.calibrating {
+        ui.label(egui::RichText::new("calibrating on the resting face: keep a neutral face").color(AMBER).small());
+    }
 }
 
 /// One bar per class: its probability, its threshold as a tick, green when over it.

@@ -71,6 +71,8 @@ pub struct MonitorState {
     pub face: Option<FaceBox>,
     /// The face-lost rule holds (the robot was told to stop).
     pub face_lost: bool,
+    /// The user's resting face is being calibrated (no gesture fires yet).
+    pub calibrating: bool,
     /// Class probabilities of the latest window.
     pub probabilities: Option<Vec<f32>>,
     /// Recent commands, oldest first.

@@ -188,10 +188,10 @@ fn demo_summary(subject: &str, extra: &[&str]) -> serde_json::Value {
 /// models/README.md, or drop that assertion.)
 #[test]
 fn calibrating_on_a_face_that_reads_as_a_gesture_at_rest_stops_its_false_commands() {
-    let plain = demo_summary("80001", &[]);
+    let plain = demo_summary("80001", &["--calibrate", "0"]);
     assert!(plain["false_commands"].as_u64().unwrap() > 0, "80001 no longer fires at rest: {plain}");
     assert!(plain["calibration"].is_null());
-    let calibrated = demo_summary("80001", &["--calibrate", "5"]);
+    let calibrated = demo_summary("80001", &[]); // the default: 5 s
     assert_eq!(calibrated["false_commands"].as_u64().unwrap(), 0, "{calibrated}");
     let changes = calibrated["calibration"].as_array().expect("the summary says what calibration changed");
     assert!(changes.iter().any(|c| c["gesture"] == "puff_cheeks"), "{changes:?}");

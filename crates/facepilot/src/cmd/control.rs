@@ -34,9 +34,10 @@ pub struct ControlArgs {
     /// A bindings profile (TOML); default: DESIGN §2.
     #[arg(long)]
     profile: Option<PathBuf>,
-    /// Seconds of calibration on the user's resting face first: gestures that face already
-    /// scores get a higher threshold for the session, or are switched off (0: none).
-    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+    /// Seconds of calibration on the user's resting face first (keep a neutral face): gestures
+    /// that face already scores get a higher threshold for the session, or are switched off
+    /// (0: none, the profile's thresholds as they are).
+    #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
     calibrate: f64,
     /// Record the frames to this file (play back with --source replay:FILE).
     #[arg(long)]

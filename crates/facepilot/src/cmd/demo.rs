@@ -59,7 +59,7 @@ pub struct DemoArgs {
     /// Seconds of calibration on the user's resting face first: gestures that face already
     /// scores get a higher threshold for the session, or are switched off (0: none). The
     /// actor keeps a neutral face meanwhile: a --script starts that much later.
-    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+    #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
     calibrate: f64,
     /// Face boxes from the detector or the synthetic ground truth.
     #[arg(long, value_enum, default_value_t = FaceArg::Truth)]

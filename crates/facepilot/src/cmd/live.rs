@@ -114,6 +114,10 @@ pub fn run_loop(
             s.on_frame(live, frame.captured_at_us, out.processing_us);
             s.face = out.face;
             s.face_lost = out.face.is_none();
+            s.calibrating = out.calibrating;
+            if out.calibrated.is_some() {
+                s.thresholds = pipeline.thresholds().to_vec();
+            }
             s.probabilities = out.probabilities.clone();
         }
         for ev in &out.events {

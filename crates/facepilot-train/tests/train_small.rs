@@ -1,6 +1,6 @@
 //! A short, real training run on a small generated set: validation accuracy must rise well
-//! above chance, `--resume` goes on from where it stopped, and `--init-model` fine-tunes it. (The shipped model's full recipe
-//! is in models/README.md.)
+//! above chance, `--resume` goes on from where it stopped, and `--init-model` fine-tunes it.
+//! (The shipped model's full recipe is in models/README.md.)
 
 use facepilot_data::generate::{GenConfig, generate};
 use facepilot_model::GbaConfig;

@@ -300,4 +300,19 @@ mod tests {
         assert_eq!(s.detection_delay_ms.unwrap().p50, 2.0);
         assert!((s.fps - 30.0).abs() < 1e-9);
     }
+
+    #[test]
+    fn the_core_share_counts_the_mirror_views_worker_too() {
+        // 30 frames in 1 s, 2 ms each on the loop's thread and 1.5 ms each on the worker.
+        let log = SessionLog {
+            frame_times: (0..30).map(|i| i * 33_333).collect(),
+            processing_us: vec![2_000; 30],
+            background_us: 30 * 1_500,
+            wall_s: 1.0,
+            ..Default::default()
+        };
+        let s = summarise(&log, None);
+        assert!((s.recognizer_core_share - 0.105).abs() < 1e-9, "{}", s.recognizer_core_share);
+        assert_eq!(s.recognizer_ms.unwrap().p50, 2.0);
+    }
 }

@@ -110,7 +110,11 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
         println!("{}", json!({"cases": rows, "classify_ms": classify}));
         return Ok(());
     }
-    println!("recognizer per frame (crop, features, classify, events), one thread, model {}:", b.model.display());
+    println!(
+        "recognizer per frame (crop, features, classify, events) on the loop's thread (the mirror view's worker \
+         counted in the core share), model {}:",
+        b.model.display()
+    );
     for r in &rows {
         println!(
             "  {:<26} p50 {:.2} ms  p99 {:.2} ms  → up to {:.0} FPS; {:.0}% of a core at 30 FPS (actor render p50 {:.2} ms)",

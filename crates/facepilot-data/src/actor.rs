@@ -72,6 +72,14 @@ impl Script {
         Self { steps }
     }
 
+    /// The same script `seconds` later (a neutral face until then).
+    pub fn delayed(mut self, seconds: f32) -> Self {
+        for step in &mut self.steps {
+            step.at_s += seconds;
+        }
+        self
+    }
+
     /// Seconds until the last gesture is over.
     pub fn duration_s(&self) -> f32 {
         self.steps.last().map(|s| s.at_s + 1.5).unwrap_or(0.0)

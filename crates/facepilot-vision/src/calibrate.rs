@@ -12,6 +12,13 @@ pub const MARGIN: f32 = 0.05;
 /// switched off for the session instead (and the user told).
 pub const CAP: f32 = 0.98;
 
+/// Seconds from the first frame until a calibration of `seconds` is over: it watches windows,
+/// so it starts once the first is full (`window_span` frames at the synthetic actor's 30 FPS).
+/// What the actor keeps a neutral face for, before its script.
+pub fn lead_s(seconds: f64, window_span: usize) -> f64 {
+    if seconds > 0.0 { seconds + window_span as f64 / f64::from(facepilot_data::clip::FPS) } else { 0.0 }
+}
+
 /// What calibration changed for one gesture.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Adjustment {

@@ -362,6 +362,9 @@ pub struct SourceOptions {
     pub seconds: f32,
     /// Its script (default: random).
     pub script: Option<Script>,
+    /// Seconds the synthetic actor keeps a neutral face before its script (while the loop
+    /// calibrates on its rest).
+    pub rest_s: f32,
     /// Seed of the synthetic actor's look and behaviour.
     pub seed: u64,
     /// Side of the synthetic camera's frames.
@@ -372,7 +375,7 @@ pub struct SourceOptions {
 
 impl Default for SourceOptions {
     fn default() -> Self {
-        Self { pace: Pace::RealTime, seconds: 60.0, script: None, seed: 0, size: 160, folder_fps: 30.0 }
+        Self { pace: Pace::RealTime, seconds: 60.0, script: None, rest_s: 0.0, seed: 0, size: 160, folder_fps: 30.0 }
     }
 }
 
@@ -384,7 +387,8 @@ pub fn open(spec: &str, o: &SourceOptions) -> Result<Box<dyn FrameSource>, Sourc
         "synthetic" => {
             let subject =
                 if arg.is_empty() { 90_000 } else { arg.parse().map_err(|_| SourceError::Unknown(spec.into()))? };
-            let script = o.script.clone().unwrap_or_else(|| Script::random(o.seconds, o.seed));
+            let script =
+                o.script.clone().unwrap_or_else(|| Script::random(o.seconds - o.rest_s, o.seed)).delayed(o.rest_s);
             Ok(Box::new(SyntheticSource::new(subject, o.seed, &script, o.seconds, o.size, o.pace)))
         }
         "frames" if !arg.is_empty() => Ok(Box::new(FolderSource::open(Path::new(arg), o.folder_fps, o.pace)?)),

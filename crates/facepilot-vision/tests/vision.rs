@@ -32,6 +32,25 @@ fn the_detector_finds_the_faces_in_a_real_photograph() {
 }
 
 #[test]
+fn the_synthetic_actor_keeps_a_neutral_face_for_the_rest_it_is_given() {
+    // Frames at which the actor is under way with a gesture, with and without 3 s of rest first.
+    let performing = |rest_s: f32| -> Vec<u64> {
+        let o = SourceOptions { pace: Pace::Fast, seconds: 8.0, rest_s, size: 64, ..SourceOptions::default() };
+        let mut s = source::open("synthetic", &o).unwrap();
+        let mut at = Vec::new();
+        while let Some(f) = s.next_frame().unwrap() {
+            if f.truth.as_ref().is_some_and(|t| t.performing.is_some()) {
+                at.push(f.index);
+            }
+        }
+        at
+    };
+    let (plain, rested) = (performing(0.0), performing(3.0));
+    assert!(plain.first().is_some_and(|&i| i < 60), "the random script starts after a second: {plain:?}");
+    assert!(rested.first().is_some_and(|&i| i >= 90), "a gesture within the 3 s of rest: {rested:?}");
+}
+
+#[test]
 fn sources_name_what_is_wrong() {
     let o = SourceOptions::default();
     let err = |spec: &str| source::open(spec, &o).err().map(|e| e.to_string()).unwrap_or_default();

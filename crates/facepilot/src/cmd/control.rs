@@ -208,6 +208,8 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
     let opts = SourceOptions {
         pace: if a.fast { Pace::Fast } else { Pace::RealTime },
         seconds: a.duration.unwrap_or(60.0) as f32,
+        // The synthetic actor, like a user told to, keeps a neutral face while the loop calibrates.
+        rest_s: facepilot_vision::calibrate::lead_s(a.calibrate.max(0.0), config.window_span()) as f32,
         ..SourceOptions::default()
     };
     let mut source = facepilot_vision::source::open(spec, &opts).with_context(|| format!("opening {spec}"))?;

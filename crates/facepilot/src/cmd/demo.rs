@@ -136,23 +136,16 @@ fn drive(a: DemoArgs, addr: &str, rt: &tokio::runtime::Handle, gui: Option<super
         "--calibrate {}: give the seconds of calibration, 0 or more",
         a.calibrate
     );
-    // The calibration starts once the first window is full.
-    let calibration_s = if a.calibrate > 0.0 {
-        a.calibrate + config.window_span() as f64 / f64::from(facepilot_data::clip::FPS)
-    } else {
-        0.0
-    };
+    let calibration_s = facepilot_vision::calibrate::lead_s(a.calibrate, config.window_span());
     let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
-    let (mut script, pilot) = match &a.script {
+    let (script, pilot) = match &a.script {
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             (Script::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?, None)
         }
         None => (Script::default(), Some(Pilot::default())),
     };
-    for step in &mut script.steps {
-        step.at_s += calibration_s as f32;
-    }
+    let script = script.delayed(calibration_s as f32);
     let seconds = a.duration.unwrap_or(if pilot.is_some() { 180.0 } else { script.duration_s() as f64 + 1.0 });
     let pace = if a.fast { Pace::Fast } else { Pace::RealTime };
     let mut source = SyntheticSource::new(a.subject, a.seed, &script, seconds as f32, 160, pace);

@@ -191,7 +191,6 @@ impl Mirror {
             let _ = jobs.send(Job::Reset);
         }
         self.inline.ring.clear();
-        self.ready = None;
     }
 }
 

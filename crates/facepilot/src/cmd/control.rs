@@ -205,20 +205,20 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
         Some(p) => Profile::load(p).with_context(|| format!("loading {}", p.display()))?,
         None => Profile::default(),
     };
-    let opts = SourceOptions {
-        pace: if a.fast { Pace::Fast } else { Pace::RealTime },
-        seconds: a.duration.unwrap_or(60.0) as f32,
-        // The synthetic actor, like a user told to, keeps a neutral face while the loop calibrates.
-        rest_s: facepilot_vision::calibrate::lead_s(a.calibrate.max(0.0), config.window_span()) as f32,
-        ..SourceOptions::default()
-    };
-    let mut source = facepilot_vision::source::open(spec, &opts).with_context(|| format!("opening {spec}"))?;
-    let mode = if a.true_face { FaceMode::Truth } else { FaceMode::Detector { every: 3 } };
     anyhow::ensure!(
         a.calibrate.is_finite() && a.calibrate >= 0.0,
         "--calibrate {}: give the seconds of calibration, 0 or more",
         a.calibrate
     );
+    let opts = SourceOptions {
+        pace: if a.fast { Pace::Fast } else { Pace::RealTime },
+        seconds: a.duration.unwrap_or(60.0) as f32,
+        // The synthetic actor, like a user told to, keeps a neutral face while the loop calibrates.
+        rest_s: facepilot_vision::calibrate::lead_s(a.calibrate, config.window_span()) as f32,
+        ..SourceOptions::default()
+    };
+    let mut source = facepilot_vision::source::open(spec, &opts).with_context(|| format!("opening {spec}"))?;
+    let mode = if a.true_face { FaceMode::Truth } else { FaceMode::Detector { every: 3 } };
     let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
     eprintln!("{} → {} (model {})", source.describe(), a.connect, a.model.display());
     if a.calibrate > 0.0 {

@@ -59,6 +59,9 @@ pub struct Evaluation {
     pub per_class: BTreeMap<String, ClassScore>,
     /// Macro-averaged F1.
     pub macro_f1: f64,
+    /// Mean cross-entropy of the true class (nats): unlike accuracy it also sees how sure the
+    /// model was, so it tells apart two models that get the same clips right.
+    pub log_loss: f64,
     /// `confusion[true][predicted]`.
     pub confusion: Vec<Vec<usize>>,
     /// Share of `neutral` clips predicted as a gesture (absent without a `neutral` class).
@@ -89,9 +92,13 @@ impl Evaluation {
         let mut conditions: BTreeMap<String, (usize, usize)> = BTreeMap::new();
         let mut correct = 0;
         let mut mistakes = Vec::new();
+        let mut loss_sum = 0.0f64;
         for (&i, row) in idx.iter().zip(logits.chunks_exact(k)) {
             let clip = &set.clips[i];
             let p = argmax(row);
+            let probabilities = softmax_row(row);
+            // Floored so that one clip the model is certain it knows cannot make the mean infinite.
+            loss_sum -= (probabilities[clip.label] as f64).max(1e-12).ln();
             confusion[clip.label][p] += 1;
             let ok = (p == clip.label) as usize;
             correct += ok;
@@ -101,7 +108,7 @@ impl Evaluation {
                     subject: clip.subject.clone(),
                     truth: set.classes[clip.label].clone(),
                     predicted: set.classes[p].clone(),
-                    confidence: softmax_row(row)[p] as f64,
+                    confidence: probabilities[p] as f64,
                 });
             }
             if let Some(s) = &clip.subject {
@@ -144,6 +151,7 @@ impl Evaluation {
             classes: set.classes.clone(),
             per_class,
             macro_f1: f1_sum / k.max(1) as f64,
+            log_loss: if idx.is_empty() { 0.0 } else { loss_sum / idx.len() as f64 },
             confusion,
             neutral_as_gesture,
             per_subject: group(subjects),
@@ -158,10 +166,11 @@ impl Evaluation {
     pub fn markdown(&self) -> String {
         let mut s = String::new();
         s.push_str(&format!(
-            "Accuracy **{:.2}%** over {} clips · macro F1 {:.4}",
+            "Accuracy **{:.2}%** over {} clips · macro F1 {:.4} · log loss {:.4}",
             self.accuracy * 100.0,
             self.clips,
-            self.macro_f1
+            self.macro_f1,
+            self.log_loss
         ));
         if let Some(n) = self.neutral_as_gesture {
             s.push_str(&format!(" · neutral taken for a gesture {:.2}%", n * 100.0));
@@ -239,6 +248,9 @@ mod tests {
         let e = Evaluation::compute(&set, &[0, 1, 2, 3], &logits);
         assert_eq!(e.confusion, vec![vec![1, 1], vec![0, 2]]);
         assert!((e.accuracy - 0.75).abs() < 1e-12);
+        // Three clips with the true class at sigmoid(1), one at sigmoid(-1).
+        let sure = (1.0 + (-1f64).exp()).ln();
+        assert!((e.log_loss - (3.0 * sure + (1.0 + 1f64.exp()).ln()) / 4.0).abs() < 1e-6, "{}", e.log_loss);
         let smile = e.per_class["smile"];
         assert!((smile.precision - 2.0 / 3.0).abs() < 1e-12 && smile.recall == 1.0 && smile.support == 2);
         assert_eq!(e.neutral_as_gesture, Some(0.5));

@@ -37,7 +37,7 @@ pub struct ControlArgs {
     /// Seconds of calibration on the user's resting face first (keep a neutral face): gestures
     /// that face already scores get a higher threshold for the session, or are switched off
     /// (0: none, the profile's thresholds as they are).
-    #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
+    #[arg(long, value_name = "SECONDS", default_value_t = 5.0, value_parser = super::seconds, allow_negative_numbers = true)]
     calibrate: f64,
     /// Record the frames to this file (play back with --source replay:FILE).
     #[arg(long)]
@@ -205,11 +205,6 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
         Some(p) => Profile::load(p).with_context(|| format!("loading {}", p.display()))?,
         None => Profile::default(),
     };
-    anyhow::ensure!(
-        a.calibrate.is_finite() && a.calibrate >= 0.0,
-        "--calibrate {}: give the seconds of calibration, 0 or more",
-        a.calibrate
-    );
     let opts = SourceOptions {
         pace: if a.fast { Pace::Fast } else { Pace::RealTime },
         seconds: a.duration.unwrap_or(60.0) as f32,

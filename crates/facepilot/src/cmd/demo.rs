@@ -59,7 +59,7 @@ pub struct DemoArgs {
     /// Seconds of calibration on the user's resting face first: gestures that face already
     /// scores get a higher threshold for the session, or are switched off (0: none). The
     /// actor keeps a neutral face meanwhile: a --script starts that much later.
-    #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
+    #[arg(long, value_name = "SECONDS", default_value_t = 5.0, value_parser = super::seconds, allow_negative_numbers = true)]
     calibrate: f64,
     /// Face boxes from the detector or the synthetic ground truth.
     #[arg(long, value_enum, default_value_t = FaceArg::Truth)]
@@ -131,11 +131,6 @@ fn drive(a: DemoArgs, addr: &str, rt: &tokio::runtime::Handle, gui: Option<super
         FaceArg::Detector => FaceMode::Detector { every: a.detect_every },
         FaceArg::Truth => FaceMode::Truth,
     };
-    anyhow::ensure!(
-        a.calibrate.is_finite() && a.calibrate >= 0.0,
-        "--calibrate {}: give the seconds of calibration, 0 or more",
-        a.calibrate
-    );
     let calibration_s = facepilot_vision::calibrate::lead_s(a.calibrate, config.window_span());
     let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
     let (script, pilot) = match &a.script {

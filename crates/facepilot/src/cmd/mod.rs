@@ -38,6 +38,15 @@ impl Common {
     }
 }
 
+/// Parses a length of time in seconds, 0 or more (`--calibrate`): clap names the flag in the error.
+pub fn seconds(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(s) if s.is_finite() && s >= 0.0 => Ok(s),
+        Ok(_) => Err(format!("{text} is not a length of time: give seconds, 0 or more")),
+        Err(e) => Err(format!("{text} is not a number of seconds ({e})")),
+    }
+}
+
 /// How to reach a robot: shared by `send`, `control` and `demo`.
 #[derive(Args, Debug, Clone)]
 pub struct Link {
@@ -68,4 +77,16 @@ impl Link {
 /// A multi-threaded tokio runtime for the network subcommands.
 pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
     Ok(tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn seconds_are_zero_or_more_and_finite() {
+        assert_eq!(super::seconds("5"), Ok(5.0));
+        assert_eq!(super::seconds(" 0 "), Ok(0.0));
+        for bad in ["-1", "inf", "NaN", "five", ""] {
+            assert!(super::seconds(bad).is_err(), "{bad}");
+        }
+    }
 }

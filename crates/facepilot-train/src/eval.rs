@@ -97,7 +97,8 @@ impl Evaluation {
             let clip = &set.clips[i];
             let p = argmax(row);
             let probabilities = softmax_row(row);
-            // Floored so that one clip the model is certain it knows cannot make the mean infinite.
+            // Floored: a true class whose probability underflows to 0 (the model sure of another)
+            // would make the mean infinite.
             loss_sum -= (probabilities[clip.label] as f64).max(1e-12).ln();
             confusion[clip.label][p] += 1;
             let ok = (p == clip.label) as usize;

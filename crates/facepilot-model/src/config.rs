@@ -2,6 +2,8 @@
 
 use burn::config::Config;
 
+use crate::infer::ExtraView;
+
 /// The gesture classes of DESIGN §2, in id order (`neutral` first): the data crate's list.
 pub use facepilot_data::CLASSES as GESTURES_11;
 
@@ -40,6 +42,10 @@ pub struct GbaConfig {
     /// augmentation taught the network both views, and their errors are partly independent.
     /// Absent (configs written before it): off. See [`GbaConfig::flips`].
     pub flip_average: Option<bool>,
+    /// A zoom factor about the frame's centre (e.g. 1.04): inference also classifies the window
+    /// zoomed by it (and, with `flip_average`, its mirror too), averaging every view's logits.
+    /// Absent or 1: no zoomed view. See [`GbaConfig::extra_views`].
+    pub zoom_view: Option<f32>,
 }
 
 impl GbaConfig {
@@ -64,6 +70,24 @@ impl GbaConfig {
     /// Whether inference averages each window with its mirror image (`flip_average`).
     pub fn flips(&self) -> bool {
         self.flip_average.unwrap_or(false)
+    }
+
+    /// The views inference classifies besides the window itself, in this order: its mirror
+    /// (`flip_average`), then the window zoomed by `zoom_view` and that one's mirror. Each is of
+    /// the window ending a frame earlier, as the stream has them (its worker runs them off the
+    /// calling thread while the loop waits for the next frame).
+    pub fn extra_views(&self) -> Vec<ExtraView> {
+        let mut views = Vec::new();
+        if self.flips() {
+            views.push(ExtraView { mirror: true, zoom: 1.0 });
+        }
+        if let Some(zoom) = self.zoom_view.filter(|z| *z != 1.0) {
+            views.push(ExtraView { mirror: false, zoom });
+            if self.flips() {
+                views.push(ExtraView { mirror: true, zoom });
+            }
+        }
+        views
     }
 
     /// For each class (logit order), the class its mirror image is: `blink_left` ⇄
@@ -95,6 +119,11 @@ impl GbaConfig {
             if v == 0 {
                 return Err(format!("{name} must be at least 1"));
             }
+        }
+        if let Some(z) = self.zoom_view
+            && !(z.is_finite() && (0.5..=2.0).contains(&z))
+        {
+            return Err(format!("zoom_view {z} must be in [0.5, 2]"));
         }
         if self.image_size < 32 {
             return Err(format!("image_size {} must be at least 32 (GhostNet's stride)", self.image_size));
@@ -202,6 +231,24 @@ mod tests {
         let on = GbaConfig::new().with_flip_average(Some(true));
         let back: GbaConfig = serde_json::from_str(&serde_json::to_string(&on).unwrap()).unwrap();
         assert!(back.flips());
+    }
+
+    #[test]
+    fn the_extra_views_follow_the_switches_and_a_bad_zoom_is_named() {
+        let v = |mirror, zoom| ExtraView { mirror, zoom };
+        assert!(GbaConfig::new().extra_views().is_empty());
+        let flip = GbaConfig::new().with_flip_average(Some(true));
+        assert_eq!(flip.extra_views(), vec![v(true, 1.0)]);
+        let both = flip.clone().with_zoom_view(Some(1.04));
+        assert_eq!(both.extra_views(), vec![v(true, 1.0), v(false, 1.04), v(true, 1.04)]);
+        assert_eq!(GbaConfig::new().with_zoom_view(Some(1.04)).extra_views(), vec![v(false, 1.04)]);
+        assert_eq!(flip.clone().with_zoom_view(Some(1.0)).extra_views(), vec![v(true, 1.0)], "1 is no zoom");
+        for bad in [f32::NAN, 3.0, 0.0] {
+            let e = GbaConfig::new().with_zoom_view(Some(bad)).validate().unwrap_err();
+            assert!(e.contains("zoom_view"), "{e}");
+        }
+        let back: GbaConfig = serde_json::from_str(&serde_json::to_string(&both).unwrap()).unwrap();
+        assert_eq!(back.extra_views(), both.extra_views());
     }
 
     #[test]

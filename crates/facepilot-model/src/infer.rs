@@ -2,6 +2,7 @@
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
+use facepilot_data::augment::Augment;
 
 use crate::error::{ModelError, Result};
 use crate::gba::Gba;
@@ -69,15 +70,44 @@ pub fn mirror_planes(values: &mut [f32], size: usize) {
     }
 }
 
-/// Averages rows of logits with their mirror images' (`mirrored`, the same rows of the
-/// mirrored input), reading the mirror's class `mirror[i]` as class `i`.
-pub fn average_mirrored(logits: &mut [f32], mirrored: &[f32], mirror: &[usize]) {
-    let k = mirror.len().max(1);
-    for (row, m) in logits.chunks_exact_mut(k).zip(mirrored.chunks_exact(k)) {
-        for (i, v) in row.iter_mut().enumerate() {
-            *v = 0.5 * (*v + m[mirror[i]]);
+/// A transformed copy of the input that inference classifies beside the input itself
+/// ([`GbaConfig::extra_views`](crate::GbaConfig::extra_views)).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExtraView {
+    /// Mirrored left–right (its `blink_left` and `blink_right` read back as each other).
+    pub mirror: bool,
+    /// Zoomed about the centre by this factor (1: not zoomed), resampled as training's scale
+    /// augmentation does it.
+    pub zoom: f32,
+}
+
+impl ExtraView {
+    /// Transforms whole planes of `size × size` in place (a `[.., 3, S, S]` clip or frame).
+    pub fn apply(&self, values: &mut [f32], size: usize) {
+        if self.zoom != 1.0 {
+            Augment { scale: self.zoom, ..Augment::identity() }.apply(values, size, 0);
+        }
+        if self.mirror {
+            mirror_planes(values, size);
         }
     }
+}
+
+/// Adds rows of a view's logits to `sum`, reading a mirrored view's class `mirror[i]` as class
+/// `i` (`mirror`: [`GbaConfig::mirrored_classes`](crate::GbaConfig::mirrored_classes)).
+pub fn add_view(sum: &mut [f32], view: &[f32], mirrored: bool, mirror: &[usize]) {
+    let k = mirror.len().max(1);
+    for (row, v) in sum.chunks_exact_mut(k).zip(view.chunks_exact(k)) {
+        for (i, s) in row.iter_mut().enumerate() {
+            *s += v[if mirrored { mirror[i] } else { i }];
+        }
+    }
+}
+
+/// Divides summed logits by the number of views: their mean.
+pub fn mean_of_views(sum: &mut [f32], views: usize) {
+    let n = views.max(1) as f32;
+    sum.iter_mut().for_each(|v| *v /= n);
 }
 
 #[cfg(test)]
@@ -96,10 +126,33 @@ mod tests {
 
     #[test]
     fn the_mirror_views_classes_are_mapped_back_before_averaging() {
-        // Three classes, 1 ⇄ 2 under the mirror; two rows.
-        let mut l = vec![1.0, 4.0, 0.0, 2.0, 2.0, 2.0];
-        let m = vec![3.0, 0.0, 2.0, 0.0, 6.0, 0.0];
-        average_mirrored(&mut l, &m, &[0, 2, 1]);
-        assert_eq!(l, vec![2.0, 3.0, 0.0, 1.0, 1.0, 4.0]);
+        // Three classes, 1 ⇄ 2 under the mirror; two rows; the plain view, then the mirror's.
+        let mut sum = vec![1.0, 4.0, 0.0, 2.0, 2.0, 2.0];
+        add_view(&mut sum, &[3.0, 0.0, 2.0, 0.0, 6.0, 0.0], true, &[0, 2, 1]);
+        mean_of_views(&mut sum, 2);
+        assert_eq!(sum, vec![2.0, 3.0, 0.0, 1.0, 1.0, 4.0]);
+        // An unmirrored view adds class to class.
+        add_view(&mut sum, &[1.0, 0.0, 3.0, 2.0, 2.0, 2.0], false, &[0, 2, 1]);
+        assert_eq!(sum, vec![3.0, 3.0, 3.0, 3.0, 3.0, 6.0]);
+    }
+
+    #[test]
+    fn a_zoomed_view_magnifies_about_the_centre_and_mirrors_after() {
+        // One 8 × 8 plane, a bright column right of centre: zooming pushes it outwards.
+        let size = 8;
+        let mut plane = vec![0f32; size * size];
+        (0..size).for_each(|y| plane[y * size + 5] = 1.0);
+        let lit = |v: &[f32]| (0..size).filter(|&x| v[2 * size + x] > 0.5).collect::<Vec<_>>();
+        let mut zoomed = plane.clone();
+        ExtraView { mirror: false, zoom: 1.5 }.apply(&mut zoomed, size);
+        assert_eq!(lit(&plane), vec![5]);
+        assert_eq!(lit(&zoomed), vec![5, 6]);
+        let mut both = plane.clone();
+        ExtraView { mirror: true, zoom: 1.5 }.apply(&mut both, size);
+        let mirrored: Vec<usize> = lit(&zoomed).iter().rev().map(|x| size - 1 - x).collect();
+        assert_eq!(lit(&both), mirrored);
+        let mut same = plane.clone();
+        ExtraView { mirror: false, zoom: 1.0 }.apply(&mut same, size);
+        assert_eq!(same, plane);
     }
 }

@@ -15,7 +15,7 @@ use burn::tensor::TensorData;
 use facepilot_data::augment::Augment;
 use facepilot_data::rng::Rng;
 use facepilot_model::engine::FastGba;
-use facepilot_model::infer::{argmax, average_mirrored, cpu, mirror_planes, values};
+use facepilot_model::infer::{ExtraView, add_view, argmax, cpu, mean_of_views, values};
 use facepilot_model::{Gba, GbaConfig};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -355,16 +355,18 @@ where
     (optim.step(lr, model, grads), loss, correct)
 }
 
-/// Logits of the evaluation windows of `idx`, with the fast inference path. With `mirror` (the
-/// config's [`GbaConfig::mirrored_classes`]) each window's logits are averaged with those of the
-/// mirror image of the window one frame earlier, as the stream runs a config with `flip_average`.
+/// Logits of the evaluation windows of `idx`, with the fast inference path. Each window's logits
+/// are averaged with those of the `views` (the config's [`GbaConfig::extra_views`]: mirrored,
+/// zoomed) of the window one frame earlier, as the stream runs them; `mirror` maps a mirrored
+/// view's classes back ([`GbaConfig::mirrored_classes`]).
 pub fn predict_windows(
     net: &FastGba,
     set: &ClipSet,
     sampling: Sampling,
     idx: &[usize],
     batch: usize,
-    mirror: Option<&[usize]>,
+    views: &[ExtraView],
+    mirror: &[usize],
 ) -> Vec<f32> {
     let device = cpu();
     let s = set.size;
@@ -374,17 +376,18 @@ pub fn predict_windows(
         let (mut x, _) = fill_batch(set, sampling, chunk, false, 0, false, 0.0);
         let mut logits =
             values(net.forward(Tensor::from_data(TensorData::new(x.clone(), shape(chunk.len())), &device)));
-        if let Some(mirror) = mirror {
-            // The mirrored window ends a frame earlier, as the stream has it (see its docs).
+        for view in views {
+            // The extra views' windows end a frame earlier, as the stream has them (see its docs).
             let per = sampling.frames * 3 * s * s;
             x.par_chunks_exact_mut(per).zip(chunk.par_iter()).for_each(|(dst, &i)| {
                 let clip = &set.clips[i];
                 sampling.fill(clip, s, sampling.eval_start(clip).saturating_sub(1), dst);
-                mirror_planes(dst, s);
+                view.apply(dst, s);
             });
-            let m = values(net.forward(Tensor::from_data(TensorData::new(x, shape(chunk.len())), &device)));
-            average_mirrored(&mut logits, &m, mirror);
+            let v = values(net.forward(Tensor::from_data(TensorData::new(x.clone(), shape(chunk.len())), &device)));
+            add_view(&mut logits, &v, view.mirror, mirror);
         }
+        mean_of_views(&mut logits, 1 + views.len());
         out.extend(logits);
     }
     out
@@ -396,7 +399,7 @@ fn validate(net: &Gba, set: &ClipSet, sampling: Sampling, idx: &[usize], k: usiz
         return (f64::NAN, f64::NAN);
     }
     let fast = FastGba::new(net);
-    let logits = predict_windows(&fast, set, sampling, idx, 16, None);
+    let logits = predict_windows(&fast, set, sampling, idx, 16, &[], &[]);
     let labels: Vec<i64> = idx.iter().map(|&i| set.clips[i].label as i64).collect();
     let (loss, weight, correct) = loss_and_correct(&logits, k, &labels, weights);
     (loss / weight, correct as f64 / idx.len() as f64)
@@ -577,7 +580,8 @@ pub fn train_run(
         Init::Model(p) => {
             let (cfg, net) = Gba::load(&p, &device)?;
             // The inference switches are not the network: a model whose config sets them still fits.
-            if (GbaConfig { flip_average: config.flip_average, ..cfg.clone() }) != *config {
+            if (GbaConfig { flip_average: config.flip_average, zoom_view: config.zoom_view, ..cfg.clone() }) != *config
+            {
                 return Err(TrainError::Options(format!(
                     "{}: the model is not the network these options ask for ({cfg:?}); give the options it was \
                      trained with (--width, --size, --frames, --stride, --classes)",

@@ -44,8 +44,8 @@ pub struct FrameOutput {
     pub crop: Option<Vec<u8>>,
     /// Time spent on this frame (face, crop, recognizer, events), µs.
     pub processing_us: u64,
-    /// Time the recognizer's worker spent on the frame before (the mirror view of
-    /// `flip_average`, off this thread), µs; 0 without one.
+    /// Time the recognizer's worker spent on the frame before (the extra views of
+    /// `flip_average` and `zoom_view`, off this thread), µs; 0 without one.
     pub background_us: u64,
     /// Whether the user's calibration is still under way (no gesture fires meanwhile).
     pub calibrating: bool,
@@ -104,8 +104,9 @@ impl Pipeline {
         self.events.thresholds()
     }
 
-    /// Lets the recognizer's background work on the last frame start (the mirror view, with
-    /// `flip_average`): call it once the frame's commands are sent, so that it does not delay them.
+    /// Lets the recognizer's background work on the last frame start (the extra views, with
+    /// `flip_average` or `zoom_view`): call it once the frame's commands are sent, so that it does
+    /// not delay them.
     pub fn frame_done(&mut self) {
         self.recognizer.flush();
     }

@@ -50,7 +50,7 @@ pub struct SessionLog {
     pub frame_times: Vec<u64>,
     /// Recognizer time per frame, µs.
     pub processing_us: Vec<u64>,
-    /// Recognizer time off the loop's thread (the mirror view), µs in all.
+    /// Recognizer time off the loop's thread (the extra views), µs in all.
     pub background_us: u64,
     /// Wall time of the session, s.
     pub wall_s: f64,

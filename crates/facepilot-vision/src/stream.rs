@@ -2,12 +2,13 @@
 //! long as the model's window (T frames, `frame_stride` apart — the sampling training used);
 //! every new frame classifies the window that ends on it.
 //!
-//! A config with `flip_average` also runs the mirror view: a worker thread takes each frame's
-//! mirrored input once the loop has sent the frame's commands ([`StreamingRecognizer::flush`]),
-//! computes its features into a ring of its own while the loop waits for the next frame, and
-//! classifies the mirrored window ending there. Each window's logits are averaged with those of
-//! the mirrored window ending one frame earlier, ready by then, so the mirror view adds little to
-//! a frame's latency. `eval` scores it the same way.
+//! A config with extra views (`flip_average`: the mirror image; `zoom_view`: the frame zoomed,
+//! and its mirror) runs them on a worker thread: it takes each frame's input once the loop has
+//! sent the frame's commands ([`StreamingRecognizer::flush`]), computes each view's features
+//! into a ring of its own while the loop waits for the next frame, and classifies each view's
+//! window ending there. Each window's logits are averaged with those of the views' windows
+//! ending one frame earlier, ready by then, so the views add little to a frame's latency.
+//! `eval` scores it the same way.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -17,14 +18,14 @@ use burn::prelude::*;
 use burn::tensor::TensorData;
 use facepilot_data::preprocess::normalise_into;
 use facepilot_model::engine::FrameEngine;
-use facepilot_model::infer::{average_mirrored, cpu, mirror_planes, softmax_row, values};
+use facepilot_model::infer::{ExtraView, add_view, cpu, mean_of_views, softmax_row, values};
 use facepilot_model::{Gba, GbaConfig};
 
 /// A trained network run frame by frame.
 pub struct StreamingRecognizer {
     view: View,
     config: GbaConfig,
-    mirror: Option<Mirror>,
+    extra: Option<Extra>,
     input: Vec<f32>,
 }
 
@@ -74,9 +75,9 @@ impl View {
     }
 }
 
-/// What the mirror view's worker is told.
+/// What the extra views' worker is told.
 enum Job {
-    /// A mirrored, normalised frame.
+    /// A normalised frame.
     Frame(Vec<f32>),
     /// Forget the history.
     Reset,
@@ -92,52 +93,86 @@ impl Job {
     }
 }
 
-/// What the worker hands back for a frame: the mirrored window's logits (once its ring is
-/// full) and the microseconds it worked on it.
+/// What the worker hands back for a frame: the views' windows' logits summed, in class order
+/// (once their rings are full), and the microseconds it worked on it.
 type Done = (Option<Vec<f32>>, u64);
 
 /// The worker's two ends: frames in, what each gave out.
 type Worker = (Sender<Job>, Receiver<Done>);
 
-/// The mirror view, on a worker thread one frame behind (or here, if none could start).
-struct Mirror {
+/// The extra views of a frame, each with its own ring of features.
+struct Views {
+    views: Vec<(ExtraView, View)>,
     /// For each class, the class its mirror image is.
     classes: Vec<usize>,
+    /// One view's input, reused.
+    scratch: Vec<f32>,
+}
+
+impl Views {
+    /// Adds a frame to every view; their windows' logits summed in class order, once full.
+    fn push(&mut self, input: &[f32]) -> Option<Vec<f32>> {
+        let mut sum: Option<Vec<f32>> = None;
+        for (spec, view) in &mut self.views {
+            self.scratch.clear();
+            self.scratch.extend_from_slice(input);
+            spec.apply(&mut self.scratch, view.size);
+            if let Some(logits) = view.push(&self.scratch) {
+                let acc = sum.get_or_insert_with(|| vec![0.0; logits.len()]);
+                add_view(acc, &logits, spec.mirror, &self.classes);
+            }
+        }
+        sum
+    }
+
+    fn clear(&mut self) {
+        self.views.iter_mut().for_each(|(_, v)| v.ring.clear());
+    }
+}
+
+/// The extra views, on a worker thread one frame behind (or here, if none could start).
+struct Extra {
+    count: usize,
     worker: Option<Worker>,
-    /// Without a worker: the view itself, run on the calling thread.
-    inline: View,
+    /// Without a worker: the views themselves, run on the calling thread.
+    inline: Views,
     in_flight: bool,
-    /// This frame's mirrored input, until `flush` hands it over.
+    /// This frame's input, until `flush` hands it over.
     staged: Option<Vec<f32>>,
-    /// The mirrored window's logits ready for the next frame.
+    /// The views' summed logits ready for the next frame.
     ready: Option<Vec<f32>>,
-    /// Time the view's work that ended during this `push` took, µs.
+    /// Time the views' work that ended during this `push` took, µs.
     busy_us: u64,
 }
 
-impl Mirror {
-    fn new(engine: Arc<FrameEngine>, net: &Gba, config: &GbaConfig) -> Self {
+impl Extra {
+    fn new(engine: Arc<FrameEngine>, net: &Gba, config: &GbaConfig, specs: &[ExtraView]) -> Self {
+        let views = || Views {
+            views: specs.iter().map(|&v| (v, View::new(engine.clone(), net.clone(), config))).collect(),
+            classes: config.mirrored_classes(),
+            scratch: Vec::new(),
+        };
         let (jobs, inbox) = channel::<Job>();
         let (outbox, done) = channel();
-        let mut view = View::new(engine.clone(), net.clone(), config);
-        let spawned = std::thread::Builder::new().name("mirror-view".into()).spawn(move || {
+        let mut worker_views = views();
+        let spawned = std::thread::Builder::new().name("extra-views".into()).spawn(move || {
             for job in inbox {
                 match job {
                     Job::Frame(x) => {
                         let t0 = std::time::Instant::now();
-                        let logits = view.push(&x);
+                        let logits = worker_views.push(&x);
                         if outbox.send((logits, t0.elapsed().as_micros() as u64)).is_err() {
                             break;
                         }
                     }
-                    Job::Reset => view.ring.clear(),
+                    Job::Reset => worker_views.clear(),
                 }
             }
         });
         Self {
-            classes: config.mirrored_classes(),
+            count: specs.len(),
             worker: spawned.is_ok().then_some((jobs, done)),
-            inline: View::new(engine, net.clone(), config),
+            inline: views(),
             in_flight: false,
             staged: None,
             ready: None,
@@ -145,7 +180,7 @@ impl Mirror {
         }
     }
 
-    /// The logits of the mirrored window ending on the previous frame.
+    /// The views' summed logits of the windows ending on the previous frame.
     fn take(&mut self) -> Option<Vec<f32>> {
         if self.in_flight {
             self.in_flight = false;
@@ -154,32 +189,25 @@ impl Mirror {
                     self.ready = logits;
                     self.busy_us += us;
                 }
-                _ => self.worker = None, // it stopped: the view runs here from now on
+                _ => self.worker = None, // it stopped: the views run here from now on
             }
         }
         self.ready.take()
     }
 
-    /// Keeps this frame's mirrored input for `flush`.
-    fn stage(&mut self, input: &[f32], s: usize) {
-        let mut mirrored = input.to_vec();
-        mirror_planes(&mut mirrored, s);
-        self.staged = Some(mirrored);
-    }
-
     /// Hands the staged input to the worker. Waking it can cost the calling thread its core for
     /// a millisecond or two, which is why this waits until the frame's commands are out.
     fn flush(&mut self) {
-        let Some(mirrored) = self.staged.take() else { return };
+        let Some(input) = self.staged.take() else { return };
         let unsent = match &self.worker {
-            Some((jobs, _)) => jobs.send(Job::Frame(mirrored)).err().and_then(|e| e.0.into_frame()),
-            None => Some(mirrored),
+            Some((jobs, _)) => jobs.send(Job::Frame(input)).err().and_then(|e| e.0.into_frame()),
+            None => Some(input),
         };
         self.in_flight = unsent.is_none();
-        if let Some(mirrored) = unsent {
+        if let Some(input) = unsent {
             self.worker = None;
             let t0 = std::time::Instant::now();
-            self.ready = self.inline.push(&mirrored);
+            self.ready = self.inline.push(&input);
             self.busy_us += t0.elapsed().as_micros() as u64;
         }
     }
@@ -190,20 +218,21 @@ impl Mirror {
         if let Some((jobs, _)) = &self.worker {
             let _ = jobs.send(Job::Reset);
         }
-        self.inline.ring.clear();
+        self.inline.clear();
     }
 }
 
 impl StreamingRecognizer {
     /// Prepares `net` (its `config` gives size, window and stride). The per-frame path runs on
-    /// the calling thread only, leaving the other core to the rest of the loop (and, with
-    /// `flip_average`, to the mirror view's worker).
+    /// the calling thread only, leaving the other core to the rest of the loop (and, with extra
+    /// views, to their worker).
     pub fn new(config: GbaConfig, net: &Gba) -> Self {
         let size = config.image_size;
         let engine = Arc::new(FrameEngine::new(net));
         let folded = net.clone().fold();
-        let mirror = config.flips().then(|| Mirror::new(engine.clone(), &folded, &config));
-        Self { view: View::new(engine, folded, &config), mirror, input: vec![0.0; 3 * size * size], config }
+        let specs = config.extra_views();
+        let extra = (!specs.is_empty()).then(|| Extra::new(engine.clone(), &folded, &config, &specs));
+        Self { view: View::new(engine, folded, &config), extra, input: vec![0.0; 3 * size * size], config }
     }
 
     /// The model's configuration.
@@ -211,8 +240,8 @@ impl StreamingRecognizer {
         &self.config
     }
 
-    /// Frames of history a window needs (`flip_average` waits one more: the mirrored window
-    /// ends a frame earlier).
+    /// Frames of history a window needs (extra views wait one more: their windows end a frame
+    /// earlier).
     pub fn span(&self) -> usize {
         self.config.window_span()
     }
@@ -220,22 +249,23 @@ impl StreamingRecognizer {
     /// Forgets the history (after the face was lost).
     pub fn reset(&mut self) {
         self.view.ring.clear();
-        if let Some(m) = &mut self.mirror {
-            m.reset();
+        if let Some(e) = &mut self.extra {
+            e.reset();
         }
     }
 
-    /// Time the mirror view's work that ended during the last `push` took (on the frame before,
-    /// off the calling thread), µs; 0 without `flip_average`: for the recognizer's share of the CPU.
+    /// Time the extra views' work that ended during the last `push` took (on the frame before,
+    /// off the calling thread), µs; 0 without extra views: for the recognizer's share of the CPU.
     pub fn background_us(&self) -> u64 {
-        self.mirror.as_ref().map_or(0, |m| m.busy_us)
+        self.extra.as_ref().map_or(0, |e| e.busy_us)
     }
 
-    /// Starts the mirror view's work on the last frame pushed (with `flip_average`; otherwise
-    /// nothing): call it once the frame's commands are sent. Without it the next `push` does it.
+    /// Starts the extra views' work on the last frame pushed (with `flip_average` or
+    /// `zoom_view`; otherwise nothing): call it once the frame's commands are sent. Without it
+    /// the next `push` does it.
     pub fn flush(&mut self) {
-        if let Some(m) = &mut self.mirror {
-            m.flush();
+        if let Some(e) = &mut self.extra {
+            e.flush();
         }
     }
 
@@ -244,19 +274,20 @@ impl StreamingRecognizer {
     pub fn push(&mut self, crop: &[u8]) -> Option<Vec<f32>> {
         let s = self.config.image_size;
         normalise_into(crop, s, &mut self.input);
-        if let Some(m) = &mut self.mirror {
-            m.busy_us = 0;
+        if let Some(e) = &mut self.extra {
+            e.busy_us = 0;
             // A caller that did not flush the last frame: hand it over now, to run beside this one.
-            m.flush();
+            e.flush();
         }
         let plain = self.view.push(&self.input);
-        let Some(m) = &mut self.mirror else {
+        let Some(e) = &mut self.extra else {
             return plain.map(|l| softmax_row(&l));
         };
-        let mirrored = m.take();
-        m.stage(&self.input, s);
-        let (mut logits, mirrored) = (plain?, mirrored?);
-        average_mirrored(&mut logits, &mirrored, &m.classes);
+        let extra = e.take();
+        e.staged = Some(self.input.clone());
+        let (mut logits, extra) = (plain?, extra?);
+        logits.iter_mut().zip(&extra).for_each(|(l, x)| *l += x);
+        mean_of_views(&mut logits, 1 + e.count);
         Some(softmax_row(&logits))
     }
 }

@@ -6,7 +6,7 @@ use facepilot_data::actor::Script;
 use facepilot_data::generate::{GenConfig, generate};
 use facepilot_model::Gba;
 use facepilot_model::engine::FastGba;
-use facepilot_model::infer::{average_mirrored, clip_tensor, cpu, mirror_planes, softmax_row, values};
+use facepilot_model::infer::{ExtraView, add_view, clip_tensor, cpu, mean_of_views, softmax_row, values};
 use facepilot_protocol::bindings::Profile;
 use facepilot_train::train::predict_windows;
 use facepilot_train::{ClipSet, Evaluation, Sampling};
@@ -62,8 +62,8 @@ fn evaluate_unseen(unseen: &Unseen) -> Evaluation {
         ClipSet::load(dir.path(), Some(&config.classes()), config.image_size, sampling.span(), &|_, _| {}).unwrap();
     assert_eq!(set.clips.len(), unseen.subjects * unseen.clips_per_class * 11);
     let idx: Vec<usize> = (0..set.clips.len()).collect();
-    let mirror = config.flips().then(|| config.mirrored_classes());
-    let logits = predict_windows(&FastGba::new(&net), &set, sampling, &idx, 16, mirror.as_deref());
+    let (views, mirror) = (config.extra_views(), config.mirrored_classes());
+    let logits = predict_windows(&FastGba::new(&net), &set, sampling, &idx, 16, &views, &mirror);
     Evaluation::compute(&set, &idx, &logits)
 }
 
@@ -72,9 +72,9 @@ fn evaluate_unseen(unseen: &Unseen) -> Evaluation {
 fn the_shipped_model_keeps_its_accuracy_on_unseen_subjects() {
     let e = evaluate_unseen(&CI_SET);
     let report = e.markdown();
-    // Measured on this set with the shipped config (`flip_average` on): 99.27 % accuracy, lowest
-    // recall 92 % (lip_bite, 46 of 50), neutral taken for a gesture 0 % (one view: 98.91 %, 94 %
-    // (lip_bite), 0 %).
+    // Measured on this set with the shipped config (four views: `flip_average`, `zoom_view`):
+    // 99.45 % accuracy, lowest recall 94 % (lip_bite, 47 of 50), neutral taken for a gesture 0 %
+    // (two views: 99.27 %, 92 % (lip_bite), 0 %; one view: 98.91 %, 94 % (lip_bite), 0 %).
     assert!(e.accuracy >= 0.97, "accuracy {:.4}\n{report}", e.accuracy);
     assert!(e.min_recall.1 >= 0.88, "recall of {} is {:.3}\n{report}", e.min_recall.0, e.min_recall.1);
     assert!(e.neutral_as_gesture.unwrap() <= 0.04, "neutral taken for a gesture\n{report}");
@@ -82,9 +82,9 @@ fn the_shipped_model_keeps_its_accuracy_on_unseen_subjects() {
 
 /// The targets (≥ 99.5% accuracy, every recall ≥ 98%, neutral → gesture ≤ 0.5%) on
 /// the larger set, where a class's recall moves by 0.33 % a clip. Run with `-- --ignored` (about
-/// 2 minutes). Today's model passes it at the edge: 99.55 %, lowest recall 98.0 % (smile and
-/// lip_bite, 6 of 300 each), no neutral clip taken for a gesture. Over all 6,490 unseen clips in
-/// models/README.md lip_bite's recall is 97.97 %, one clip short.
+/// 3 minutes). Today's model fails it on neutral alone: 99.58 %, lowest recall 98.3 % (lip_bite),
+/// and 2 of 300 neutral clips (0.67 %) taken for a gesture; over all 13,090 unseen clips in
+/// models/README.md, 0.84 % (10 of 1,190), the one target not met.
 #[test]
 #[ignore]
 fn the_shipped_model_meets_the_targets_on_unseen_subjects() {
@@ -95,12 +95,13 @@ fn the_shipped_model_meets_the_targets_on_unseen_subjects() {
     assert!(e.neutral_as_gesture.unwrap() <= 0.005, "neutral taken for a gesture\n{report}");
 }
 
-/// With `flip_average` the stream gives, on every window, the mean of the window's logits and
-/// those of the mirror image of the window a frame earlier, with the blinks read back: on a
+/// With `flip_average` (and the shipped config's `zoom_view`) the stream gives, on every window,
+/// the mean of the window's logits and those of the extra views of the window a frame earlier
+/// (its mirror image, zoomed, zoomed and mirrored), with the mirrors' blinks read back: on a
 /// left blink, where the mirror alone reads a right one (so a missing or wrong swap would split
 /// the two). The first probabilities come a frame later than with one view.
 #[test]
-fn the_mirror_average_reads_a_left_blink_as_left() {
+fn the_views_average_reads_a_left_blink_as_left() {
     let (mut config, net) = Gba::load(&model_dir().join("model.safetensors"), &cpu()).unwrap();
     config.flip_average = Some(true);
     let (s, t, stride) = (config.image_size, config.frames, config.frame_stride);
@@ -129,11 +130,17 @@ fn the_mirror_average_reads_a_left_blink_as_left() {
             x
         };
         let mut want = logits(window(n));
-        let mut x = window(n - 1);
-        mirror_planes(&mut x, s);
-        let mirrored = logits(x);
-        mirror_right = mirror_right.max(softmax_row(&mirrored)[right]);
-        average_mirrored(&mut want, &mirrored, &config.mirrored_classes());
+        let views = config.extra_views();
+        for view in &views {
+            let mut x = window(n - 1);
+            view.apply(&mut x, s);
+            let v = logits(x);
+            if *view == (ExtraView { mirror: true, zoom: 1.0 }) {
+                mirror_right = mirror_right.max(softmax_row(&v)[right]);
+            }
+            add_view(&mut want, &v, view.mirror, &config.mirrored_classes());
+        }
+        mean_of_views(&mut want, 1 + views.len());
         for (a, b) in p.iter().zip(softmax_row(&want)) {
             assert!((a - b).abs() < 1e-4, "{p:?} vs {want:?}");
         }

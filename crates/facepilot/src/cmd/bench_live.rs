@@ -91,7 +91,7 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
             "render_ms": {"p50": percentile(&render, 0.5)},
             "recognizer_max_fps": 1e3 * n as f64 / sum,
             "end_to_end_fps": n as f64 / wall,
-            // The mirror view's worker (flip_average) counts too.
+            // The extra views' worker (flip_average, zoom_view) counts too.
             "core_share_at_30fps": (sum + background_us as f64 / 1e3) / n as f64 * 30.0 / 1e3,
         }));
     }
@@ -111,7 +111,7 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
         return Ok(());
     }
     println!(
-        "recognizer per frame (crop, features, classify, events) on the loop's thread (the mirror view's worker \
+        "recognizer per frame (crop, features, classify, events) on the loop's thread (the extra views' worker \
          counted in the core share), model {}:",
         b.model.display()
     );

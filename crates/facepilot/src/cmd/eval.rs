@@ -33,6 +33,13 @@ pub struct EvalArgs {
     /// model's config.json says (`flip_average`), which is how the stream runs it too.
     #[arg(long, value_name = "BOOL")]
     flip_average: Option<bool>,
+    /// Also classify each window zoomed by this factor about its centre (and its mirror, with
+    /// the mirror view on), averaging the views; 1 for none; default: the config's `zoom_view`.
+    #[arg(long, value_name = "FACTOR", value_parser = zoom_factor)]
+    zoom_view: Option<f32>,
+    /// Also write each clip's logits as CSV (clip_id, subject, truth, then one column a class).
+    #[arg(long, value_name = "FILE")]
+    scores: Option<PathBuf>,
     #[command(flatten)]
     common: Common,
 }
@@ -60,6 +67,24 @@ pub fn load_model(model: &Path) -> Result<(GbaConfig, Gba)> {
     Gba::load(&w, &cpu()).with_context(|| format!("loading {}", w.display()))
 }
 
+/// `--zoom-view`: a finite factor in [0.5, 2], as a config's `zoom_view` must be.
+fn zoom_factor(s: &str) -> Result<f32, String> {
+    let z: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    (z.is_finite() && (0.5..=2.0).contains(&z)).then_some(z).ok_or_else(|| format!("{z} must be in [0.5, 2]"))
+}
+
+/// Each clip's logits as CSV: `clip_id,subject,truth,<class>…`, one row a clip.
+fn scores_csv(set: &ClipSet, logits: &[f32]) -> String {
+    let k = set.classes.len();
+    let mut out = format!("clip_id,subject,truth,{}\n", set.classes.join(","));
+    for (clip, row) in set.clips.iter().zip(logits.chunks_exact(k)) {
+        let values: Vec<String> = row.iter().map(|v| format!("{v:.5}")).collect();
+        let subject = clip.subject.as_deref().unwrap_or("");
+        out += &format!("{},{subject},{},{}\n", clip.clip_id, set.classes[clip.label], values.join(","));
+    }
+    out
+}
+
 /// Runs `facepilot eval`.
 pub fn run(a: EvalArgs) -> Result<()> {
     a.common.apply();
@@ -84,10 +109,18 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let fast = FastGba::new(&net);
     let idx: Vec<usize> = (0..set.clips.len()).collect();
     let t0 = std::time::Instant::now();
-    let mirror = a.flip_average.unwrap_or(config.flips()).then(|| config.mirrored_classes());
-    let logits = predict_windows(&fast, &set, sampling, &idx, a.batch, mirror.as_deref());
+    let views = GbaConfig {
+        flip_average: a.flip_average.or(config.flip_average),
+        zoom_view: a.zoom_view.or(config.zoom_view),
+        ..config.clone()
+    }
+    .extra_views();
+    let logits = predict_windows(&fast, &set, sampling, &idx, a.batch, &views, &config.mirrored_classes());
     let seconds = t0.elapsed().as_secs_f64();
     let e = Evaluation::compute(&set, &idx, &logits);
+    if let Some(path) = &a.scores {
+        std::fs::write(path, scores_csv(&set, &logits)).with_context(|| format!("writing {}", path.display()))?;
+    }
 
     if let Some(out) = &a.out {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -118,4 +151,44 @@ pub fn run(a: EvalArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use facepilot_train::Clip;
+
+    use super::*;
+
+    #[test]
+    fn a_zoom_factor_is_finite_and_between_a_half_and_two() {
+        assert_eq!(zoom_factor("1.04"), Ok(1.04));
+        assert_eq!(zoom_factor("1"), Ok(1.0));
+        for bad in ["0", "3", "inf", "NaN", "big", ""] {
+            assert!(zoom_factor(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn the_scores_csv_has_a_row_a_clip_and_a_column_a_class() {
+        let clip = |id: &str, label, subject: Option<&str>| Clip {
+            label,
+            clip_id: id.into(),
+            subject: subject.map(Into::into),
+            condition: None,
+            apex: None,
+            active: None,
+            frames: Vec::new(),
+        };
+        let set = ClipSet {
+            classes: vec!["neutral".into(), "smile".into()],
+            size: 8,
+            clips: vec![clip("s1_neutral_000", 0, Some("1")), clip("x_smile", 1, None)],
+            skipped: Vec::new(),
+        };
+        let csv = scores_csv(&set, &[0.5, -1.25, 2.0, 3.0]);
+        assert_eq!(
+            csv,
+            "clip_id,subject,truth,neutral,smile\ns1_neutral_000,1,neutral,0.50000,-1.25000\nx_smile,,smile,2.00000,3.00000\n"
+        );
+    }
 }

@@ -325,7 +325,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         let data = RunData { set: &set, train: &train, val_set: &set, val: &val };
         let out = train_run(data, &config, &opts, &dir, init(), &mut |p| rep.report(p))?;
         let fast = facepilot_model::engine::FastGba::new(&out.best);
-        let logits = predict_windows(&fast, &set, sampling, &fold.test, 16, None);
+        let logits = predict_windows(&fast, &set, sampling, &fold.test, 16, &[], &[]);
         let e = Evaluation::compute(&set, &fold.test, &logits);
         std::fs::write(dir.join("report.md"), e.markdown()).with_context(|| format!("writing {}", dir.display()))?;
         if !quiet {

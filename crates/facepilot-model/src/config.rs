@@ -2,7 +2,7 @@
 
 use burn::config::Config;
 
-use crate::infer::ExtraView;
+use crate::infer::{ExtraView, Readout};
 
 /// The gesture classes of DESIGN §2, in id order (`neutral` first): the data crate's list.
 pub use facepilot_data::CLASSES as GESTURES_11;
@@ -46,6 +46,9 @@ pub struct GbaConfig {
     /// zoomed by it (and, with `flip_average`, its mirror too), averaging every view's logits.
     /// Absent or 1: no zoomed view. See [`GbaConfig::extra_views`].
     pub zoom_view: Option<f32>,
+    /// Added to `neutral`'s logit once the views are averaged: a prior for the resting face,
+    /// which is what a user shows most of the time, chosen on validation data. Absent: 0.
+    pub neutral_bias: Option<f32>,
 }
 
 impl GbaConfig {
@@ -90,6 +93,21 @@ impl GbaConfig {
         views
     }
 
+    /// The bias added to each class's logit after the views' mean: `neutral_bias` on `neutral`
+    /// (when the classes have it), 0 elsewhere; empty when there is none.
+    pub fn logit_bias(&self) -> Vec<f32> {
+        let names = self.classes();
+        match (self.neutral_bias.filter(|b| *b != 0.0), names.iter().position(|c| c == "neutral")) {
+            (Some(b), Some(n)) => (0..names.len()).map(|i| if i == n { b } else { 0.0 }).collect(),
+            _ => Vec::new(),
+        }
+    }
+
+    /// How inference reads a window: its extra views, how a mirror's classes read back, the bias.
+    pub fn readout(&self) -> Readout {
+        Readout { views: self.extra_views(), mirror: self.mirrored_classes(), bias: self.logit_bias() }
+    }
+
     /// For each class (logit order), the class its mirror image is: `blink_left` ⇄
     /// `blink_right`, every other class itself.
     pub fn mirrored_classes(&self) -> Vec<usize> {
@@ -124,6 +142,11 @@ impl GbaConfig {
             && !(z.is_finite() && (0.5..=2.0).contains(&z))
         {
             return Err(format!("zoom_view {z} must be in [0.5, 2]"));
+        }
+        if let Some(b) = self.neutral_bias
+            && !(b.is_finite() && b.abs() <= 10.0)
+        {
+            return Err(format!("neutral_bias {b} must be finite and within ±10"));
         }
         if self.image_size < 32 {
             return Err(format!("image_size {} must be at least 32 (GhostNet's stride)", self.image_size));
@@ -249,6 +272,23 @@ mod tests {
         }
         let back: GbaConfig = serde_json::from_str(&serde_json::to_string(&both).unwrap()).unwrap();
         assert_eq!(back.extra_views(), both.extra_views());
+    }
+
+    #[test]
+    fn the_neutral_bias_lands_on_neutral_alone() {
+        assert!(GbaConfig::new().logit_bias().is_empty());
+        let c = GbaConfig::new().with_neutral_bias(Some(0.5));
+        let b = c.logit_bias();
+        assert_eq!(b.len(), 11);
+        assert_eq!(b[c.classes().iter().position(|n| n == "neutral").unwrap()], 0.5);
+        assert_eq!(b.iter().sum::<f32>(), 0.5);
+        let mut ten = GbaConfig::new().with_num_classes(2).with_neutral_bias(Some(0.5));
+        ten.class_names = vec!["smile".into(), "frown".into()];
+        assert!(ten.logit_bias().is_empty(), "no neutral class, no bias");
+        for bad in [f32::INFINITY, f32::NAN, 11.0] {
+            let e = GbaConfig::new().with_neutral_bias(Some(bad)).validate().unwrap_err();
+            assert!(e.contains("neutral_bias"), "{e}");
+        }
     }
 
     #[test]

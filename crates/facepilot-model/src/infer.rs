@@ -110,6 +110,37 @@ pub fn mean_of_views(sum: &mut [f32], views: usize) {
     sum.iter_mut().for_each(|v| *v /= n);
 }
 
+/// How a config reads a window ([`GbaConfig::readout`](crate::GbaConfig::readout)): the extra
+/// views averaged with it, how a mirrored view's classes read back, and a bias per class added
+/// to the mean (empty: none).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Readout {
+    /// The views classified besides the window itself.
+    pub views: Vec<ExtraView>,
+    /// For each class, the class its mirror image is.
+    pub mirror: Vec<usize>,
+    /// Added to each row of mean logits, one value a class.
+    pub bias: Vec<f32>,
+}
+
+impl Readout {
+    /// Adds a view's logits (rows) to the running sum, its classes read back if mirrored.
+    pub fn add(&self, sum: &mut [f32], view: &ExtraView, logits: &[f32]) {
+        add_view(sum, logits, view.mirror, &self.mirror);
+    }
+
+    /// Turns the sum of the window's logits and every view's into the readout: their mean plus
+    /// the bias.
+    pub fn finish(&self, sum: &mut [f32]) {
+        mean_of_views(sum, 1 + self.views.len());
+        if !self.bias.is_empty() {
+            for row in sum.chunks_exact_mut(self.bias.len()) {
+                row.iter_mut().zip(&self.bias).for_each(|(v, b)| *v += b);
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -134,6 +165,22 @@ mod tests {
         // An unmirrored view adds class to class.
         add_view(&mut sum, &[1.0, 0.0, 3.0, 2.0, 2.0, 2.0], false, &[0, 2, 1]);
         assert_eq!(sum, vec![3.0, 3.0, 3.0, 3.0, 3.0, 6.0]);
+    }
+
+    #[test]
+    fn a_readout_is_the_views_mean_plus_the_bias() {
+        let r = Readout {
+            views: vec![ExtraView { mirror: true, zoom: 1.0 }],
+            mirror: vec![0, 2, 1],
+            bias: vec![0.5, 0.0, 0.0],
+        };
+        let mut sum = vec![1.0, 4.0, 0.0];
+        r.add(&mut sum, &r.views[0].clone(), &[3.0, 0.0, 2.0]);
+        r.finish(&mut sum);
+        assert_eq!(sum, vec![2.5, 3.0, 0.0]);
+        let mut plain = vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        Readout::default().finish(&mut plain);
+        assert_eq!(plain, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "no views, no bias: the logits as they are");
     }
 
     #[test]

@@ -15,7 +15,7 @@ use burn::tensor::TensorData;
 use facepilot_data::augment::Augment;
 use facepilot_data::rng::Rng;
 use facepilot_model::engine::FastGba;
-use facepilot_model::infer::{ExtraView, add_view, argmax, cpu, mean_of_views, values};
+use facepilot_model::infer::{Readout, argmax, cpu, values};
 use facepilot_model::{Gba, GbaConfig};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -355,18 +355,16 @@ where
     (optim.step(lr, model, grads), loss, correct)
 }
 
-/// Logits of the evaluation windows of `idx`, with the fast inference path. Each window's logits
-/// are averaged with those of the `views` (the config's [`GbaConfig::extra_views`]: mirrored,
-/// zoomed) of the window one frame earlier, as the stream runs them; `mirror` maps a mirrored
-/// view's classes back ([`GbaConfig::mirrored_classes`]).
+/// Logits of the evaluation windows of `idx`, with the fast inference path, read as the config's
+/// [`GbaConfig::readout`] says: each window's logits averaged with those of its views (mirrored,
+/// zoomed) of the window one frame earlier, as the stream runs them, plus its bias.
 pub fn predict_windows(
     net: &FastGba,
     set: &ClipSet,
     sampling: Sampling,
     idx: &[usize],
     batch: usize,
-    views: &[ExtraView],
-    mirror: &[usize],
+    readout: &Readout,
 ) -> Vec<f32> {
     let device = cpu();
     let s = set.size;
@@ -376,7 +374,7 @@ pub fn predict_windows(
         let (mut x, _) = fill_batch(set, sampling, chunk, false, 0, false, 0.0);
         let mut logits =
             values(net.forward(Tensor::from_data(TensorData::new(x.clone(), shape(chunk.len())), &device)));
-        for view in views {
+        for view in &readout.views {
             // The extra views' windows end a frame earlier, as the stream has them (see its docs).
             let per = sampling.frames * 3 * s * s;
             x.par_chunks_exact_mut(per).zip(chunk.par_iter()).for_each(|(dst, &i)| {
@@ -385,9 +383,9 @@ pub fn predict_windows(
                 view.apply(dst, s);
             });
             let v = values(net.forward(Tensor::from_data(TensorData::new(x.clone(), shape(chunk.len())), &device)));
-            add_view(&mut logits, &v, view.mirror, mirror);
+            readout.add(&mut logits, view, &v);
         }
-        mean_of_views(&mut logits, 1 + views.len());
+        readout.finish(&mut logits);
         out.extend(logits);
     }
     out
@@ -399,7 +397,7 @@ fn validate(net: &Gba, set: &ClipSet, sampling: Sampling, idx: &[usize], k: usiz
         return (f64::NAN, f64::NAN);
     }
     let fast = FastGba::new(net);
-    let logits = predict_windows(&fast, set, sampling, idx, 16, &[], &[]);
+    let logits = predict_windows(&fast, set, sampling, idx, 16, &Readout::default());
     let labels: Vec<i64> = idx.iter().map(|&i| set.clips[i].label as i64).collect();
     let (loss, weight, correct) = loss_and_correct(&logits, k, &labels, weights);
     (loss / weight, correct as f64 / idx.len() as f64)

@@ -18,7 +18,7 @@ use burn::prelude::*;
 use burn::tensor::TensorData;
 use facepilot_data::preprocess::normalise_into;
 use facepilot_model::engine::FrameEngine;
-use facepilot_model::infer::{ExtraView, add_view, cpu, mean_of_views, softmax_row, values};
+use facepilot_model::infer::{ExtraView, Readout, add_view, cpu, softmax_row, values};
 use facepilot_model::{Gba, GbaConfig};
 
 /// A trained network run frame by frame.
@@ -26,6 +26,7 @@ pub struct StreamingRecognizer {
     view: View,
     config: GbaConfig,
     extra: Option<Extra>,
+    readout: Readout,
     input: Vec<f32>,
 }
 
@@ -132,7 +133,6 @@ impl Views {
 
 /// The extra views, on a worker thread one frame behind (or here, if none could start).
 struct Extra {
-    count: usize,
     worker: Option<Worker>,
     /// Without a worker: the views themselves, run on the calling thread.
     inline: Views,
@@ -170,7 +170,6 @@ impl Extra {
             }
         });
         Self {
-            count: specs.len(),
             worker: spawned.is_ok().then_some((jobs, done)),
             inline: views(),
             in_flight: false,
@@ -230,9 +229,10 @@ impl StreamingRecognizer {
         let size = config.image_size;
         let engine = Arc::new(FrameEngine::new(net));
         let folded = net.clone().fold();
-        let specs = config.extra_views();
-        let extra = (!specs.is_empty()).then(|| Extra::new(engine.clone(), &folded, &config, &specs));
-        Self { view: View::new(engine, folded, &config), extra, input: vec![0.0; 3 * size * size], config }
+        let readout = config.readout();
+        let extra = (!readout.views.is_empty()).then(|| Extra::new(engine.clone(), &folded, &config, &readout.views));
+        let input = vec![0.0; 3 * size * size];
+        Self { view: View::new(engine, folded, &config), extra, readout, input, config }
     }
 
     /// The model's configuration.
@@ -280,14 +280,17 @@ impl StreamingRecognizer {
             e.flush();
         }
         let plain = self.view.push(&self.input);
-        let Some(e) = &mut self.extra else {
-            return plain.map(|l| softmax_row(&l));
+        let mut logits = match &mut self.extra {
+            None => plain?,
+            Some(e) => {
+                let extra = e.take();
+                e.staged = Some(self.input.clone());
+                let (mut logits, extra) = (plain?, extra?);
+                logits.iter_mut().zip(&extra).for_each(|(l, x)| *l += x);
+                logits
+            }
         };
-        let extra = e.take();
-        e.staged = Some(self.input.clone());
-        let (mut logits, extra) = (plain?, extra?);
-        logits.iter_mut().zip(&extra).for_each(|(l, x)| *l += x);
-        mean_of_views(&mut logits, 1 + e.count);
+        self.readout.finish(&mut logits);
         Some(softmax_row(&logits))
     }
 }

@@ -6,7 +6,7 @@ use facepilot_data::actor::Script;
 use facepilot_data::generate::{GenConfig, generate};
 use facepilot_model::Gba;
 use facepilot_model::engine::FastGba;
-use facepilot_model::infer::{ExtraView, add_view, clip_tensor, cpu, mean_of_views, softmax_row, values};
+use facepilot_model::infer::{ExtraView, clip_tensor, cpu, softmax_row, values};
 use facepilot_protocol::bindings::Profile;
 use facepilot_train::train::predict_windows;
 use facepilot_train::{ClipSet, Evaluation, Sampling};
@@ -62,8 +62,7 @@ fn evaluate_unseen(unseen: &Unseen) -> Evaluation {
         ClipSet::load(dir.path(), Some(&config.classes()), config.image_size, sampling.span(), &|_, _| {}).unwrap();
     assert_eq!(set.clips.len(), unseen.subjects * unseen.clips_per_class * 11);
     let idx: Vec<usize> = (0..set.clips.len()).collect();
-    let (views, mirror) = (config.extra_views(), config.mirrored_classes());
-    let logits = predict_windows(&FastGba::new(&net), &set, sampling, &idx, 16, &views, &mirror);
+    let logits = predict_windows(&FastGba::new(&net), &set, sampling, &idx, 16, &config.readout());
     Evaluation::compute(&set, &idx, &logits)
 }
 
@@ -72,9 +71,10 @@ fn evaluate_unseen(unseen: &Unseen) -> Evaluation {
 fn the_shipped_model_keeps_its_accuracy_on_unseen_subjects() {
     let e = evaluate_unseen(&CI_SET);
     let report = e.markdown();
-    // Measured on this set with the shipped config (four views: `flip_average`, `zoom_view`):
-    // 99.45 % accuracy, lowest recall 94 % (lip_bite, 47 of 50), neutral taken for a gesture 0 %
-    // (two views: 99.27 %, 92 % (lip_bite), 0 %; one view: 98.91 %, 94 % (lip_bite), 0 %).
+    // Measured on this set with the shipped config (four views: `flip_average`, `zoom_view`; and
+    // `neutral_bias`): 99.27 % accuracy, lowest recall 94 % (lip_bite, 47 of 50), neutral taken
+    // for a gesture 0 % (no bias: 99.45 %, 94 %, 0 %; two views: 99.27 %, 92 % (lip_bite), 0 %;
+    // one view: 98.91 %, 94 % (lip_bite), 0 %).
     assert!(e.accuracy >= 0.97, "accuracy {:.4}\n{report}", e.accuracy);
     assert!(e.min_recall.1 >= 0.88, "recall of {} is {:.3}\n{report}", e.min_recall.0, e.min_recall.1);
     assert!(e.neutral_as_gesture.unwrap() <= 0.04, "neutral taken for a gesture\n{report}");
@@ -82,9 +82,9 @@ fn the_shipped_model_keeps_its_accuracy_on_unseen_subjects() {
 
 /// The targets (≥ 99.5% accuracy, every recall ≥ 98%, neutral → gesture ≤ 0.5%) on
 /// the larger set, where a class's recall moves by 0.33 % a clip. Run with `-- --ignored` (about
-/// 3 minutes). Today's model fails it on neutral alone: 99.58 %, lowest recall 98.3 % (lip_bite),
-/// and 2 of 300 neutral clips (0.67 %) taken for a gesture; over all 13,090 unseen clips in
-/// models/README.md, 0.84 % (10 of 1,190), the one target not met.
+/// 3 minutes). Today's model passes it at the edge: 99.58 %, lowest recall 98.0 % (lip_bite, 6
+/// of 300), 1 of 300 neutral clips (0.33 %) taken for a gesture. Over all 13,090 unseen clips in
+/// models/README.md neutral → gesture is 0.59 % (7 of 1,190), the one target not met.
 #[test]
 #[ignore]
 fn the_shipped_model_meets_the_targets_on_unseen_subjects() {
@@ -130,17 +130,17 @@ fn the_views_average_reads_a_left_blink_as_left() {
             x
         };
         let mut want = logits(window(n));
-        let views = config.extra_views();
-        for view in &views {
+        let readout = config.readout();
+        for view in &readout.views {
             let mut x = window(n - 1);
             view.apply(&mut x, s);
             let v = logits(x);
             if *view == (ExtraView { mirror: true, zoom: 1.0 }) {
                 mirror_right = mirror_right.max(softmax_row(&v)[right]);
             }
-            add_view(&mut want, &v, view.mirror, &config.mirrored_classes());
+            readout.add(&mut want, view, &v);
         }
-        mean_of_views(&mut want, 1 + views.len());
+        readout.finish(&mut want);
         for (a, b) in p.iter().zip(softmax_row(&want)) {
             assert!((a - b).abs() < 1e-4, "{p:?} vs {want:?}");
         }

@@ -37,7 +37,11 @@ pub struct EvalArgs {
     /// the mirror view on), averaging the views; 1 for none; default: the config's `zoom_view`.
     #[arg(long, value_name = "FACTOR", value_parser = zoom_factor)]
     zoom_view: Option<f32>,
-    /// Also write each clip's logits as CSV (clip_id, subject, truth, then one column a class).
+    /// Add this to neutral's logit once the views are averaged; default: the config's
+    /// `neutral_bias` (absent: 0).
+    #[arg(long, value_name = "BIAS", allow_negative_numbers = true, value_parser = logit_bias)]
+    neutral_bias: Option<f32>,
+    /// Also write each clip's logits (as read: the views' mean plus the bias) as CSV (clip_id, subject, truth, then one column a class).
     #[arg(long, value_name = "FILE")]
     scores: Option<PathBuf>,
     #[command(flatten)]
@@ -71,6 +75,12 @@ pub fn load_model(model: &Path) -> Result<(GbaConfig, Gba)> {
 fn zoom_factor(s: &str) -> Result<f32, String> {
     let z: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
     (z.is_finite() && (0.5..=2.0).contains(&z)).then_some(z).ok_or_else(|| format!("{z} must be in [0.5, 2]"))
+}
+
+/// `--neutral-bias`: finite and within ±10, as a config's `neutral_bias` must be.
+fn logit_bias(s: &str) -> Result<f32, String> {
+    let b: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    (b.is_finite() && b.abs() <= 10.0).then_some(b).ok_or_else(|| format!("{b} must be finite and within ±10"))
 }
 
 /// Each clip's logits as CSV: `clip_id,subject,truth,<class>…`, one row a clip.
@@ -109,13 +119,14 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let fast = FastGba::new(&net);
     let idx: Vec<usize> = (0..set.clips.len()).collect();
     let t0 = std::time::Instant::now();
-    let views = GbaConfig {
+    let readout = GbaConfig {
         flip_average: a.flip_average.or(config.flip_average),
         zoom_view: a.zoom_view.or(config.zoom_view),
+        neutral_bias: a.neutral_bias.or(config.neutral_bias),
         ..config.clone()
     }
-    .extra_views();
-    let logits = predict_windows(&fast, &set, sampling, &idx, a.batch, &views, &config.mirrored_classes());
+    .readout();
+    let logits = predict_windows(&fast, &set, sampling, &idx, a.batch, &readout);
     let seconds = t0.elapsed().as_secs_f64();
     let e = Evaluation::compute(&set, &idx, &logits);
     if let Some(path) = &a.scores {
@@ -160,11 +171,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_zoom_factor_is_finite_and_between_a_half_and_two() {
+    fn a_zoom_factor_and_a_bias_are_checked() {
         assert_eq!(zoom_factor("1.04"), Ok(1.04));
         assert_eq!(zoom_factor("1"), Ok(1.0));
         for bad in ["0", "3", "inf", "NaN", "big", ""] {
             assert!(zoom_factor(bad).is_err(), "{bad}");
+        }
+        assert_eq!(logit_bias("-0.5"), Ok(-0.5));
+        for bad in ["11", "inf", "NaN", "x"] {
+            assert!(logit_bias(bad).is_err(), "{bad}");
         }
     }
 

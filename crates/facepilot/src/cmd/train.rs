@@ -7,6 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use facepilot_model::GbaConfig;
+use facepilot_model::infer::Readout;
 use facepilot_train::cv::{self, SplitKind};
 use facepilot_train::train::predict_windows;
 use facepilot_train::{ClipSet, Evaluation, Init, Progress, RunData, Sampling, TrainOptions, train_run};
@@ -325,7 +326,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         let data = RunData { set: &set, train: &train, val_set: &set, val: &val };
         let out = train_run(data, &config, &opts, &dir, init(), &mut |p| rep.report(p))?;
         let fast = facepilot_model::engine::FastGba::new(&out.best);
-        let logits = predict_windows(&fast, &set, sampling, &fold.test, 16, &[], &[]);
+        let logits = predict_windows(&fast, &set, sampling, &fold.test, 16, &Readout::default());
         let e = Evaluation::compute(&set, &fold.test, &logits);
         std::fs::write(dir.join("report.md"), e.markdown()).with_context(|| format!("writing {}", dir.display()))?;
         if !quiet {

@@ -578,8 +578,13 @@ pub fn train_run(
         Init::Model(p) => {
             let (cfg, net) = Gba::load(&p, &device)?;
             // The inference switches are not the network: a model whose config sets them still fits.
-            if (GbaConfig { flip_average: config.flip_average, zoom_view: config.zoom_view, ..cfg.clone() }) != *config
-            {
+            let switches = GbaConfig {
+                flip_average: config.flip_average,
+                zoom_view: config.zoom_view,
+                neutral_bias: config.neutral_bias,
+                ..cfg.clone()
+            };
+            if switches != *config {
                 return Err(TrainError::Options(format!(
                     "{}: the model is not the network these options ask for ({cfg:?}); give the options it was \
                      trained with (--width, --size, --frames, --stride, --classes)",

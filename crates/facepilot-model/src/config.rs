@@ -138,15 +138,11 @@ impl GbaConfig {
                 return Err(format!("{name} must be at least 1"));
             }
         }
-        if let Some(z) = self.zoom_view
-            && !(z.is_finite() && (0.5..=2.0).contains(&z))
-        {
-            return Err(format!("zoom_view {z} must be in [0.5, 2]"));
+        if let Some(z) = self.zoom_view {
+            check_zoom_view(z).map_err(|e| format!("zoom_view {e}"))?;
         }
-        if let Some(b) = self.neutral_bias
-            && !(b.is_finite() && b.abs() <= 10.0)
-        {
-            return Err(format!("neutral_bias {b} must be finite and within ±10"));
+        if let Some(b) = self.neutral_bias {
+            check_neutral_bias(b).map_err(|e| format!("neutral_bias {e}"))?;
         }
         if self.image_size < 32 {
             return Err(format!("image_size {} must be at least 32 (GhostNet's stride)", self.image_size));
@@ -156,6 +152,16 @@ impl GbaConfig {
         }
         Ok(())
     }
+}
+
+/// A `zoom_view` factor: finite, in [0.5, 2].
+pub fn check_zoom_view(z: f32) -> Result<f32, String> {
+    (z.is_finite() && (0.5..=2.0).contains(&z)).then_some(z).ok_or_else(|| format!("{z} must be in [0.5, 2]"))
+}
+
+/// A `neutral_bias`: finite, within ±10.
+pub fn check_neutral_bias(b: f32) -> Result<f32, String> {
+    (b.is_finite() && b.abs() <= 10.0).then_some(b).ok_or_else(|| format!("{b} must be finite and within ±10"))
 }
 
 /// timm's `make_divisible`: round `v` to a multiple of `divisor`, never below 90% of `v`.

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use facepilot_model::config::{check_neutral_bias, check_zoom_view};
 use facepilot_model::engine::FastGba;
 use facepilot_model::infer::cpu;
 use facepilot_model::{Gba, GbaConfig};
@@ -41,7 +42,8 @@ pub struct EvalArgs {
     /// `neutral_bias` (absent: 0).
     #[arg(long, value_name = "BIAS", allow_negative_numbers = true, value_parser = logit_bias)]
     neutral_bias: Option<f32>,
-    /// Also write each clip's logits (as read: the views' mean plus the bias) as CSV (clip_id, subject, truth, then one column a class).
+    /// Also write each clip's logits (as read: the views' mean plus the bias) as CSV: clip_id,
+    /// subject, truth, then one column a class.
     #[arg(long, value_name = "FILE")]
     scores: Option<PathBuf>,
     #[command(flatten)]
@@ -71,16 +73,14 @@ pub fn load_model(model: &Path) -> Result<(GbaConfig, Gba)> {
     Gba::load(&w, &cpu()).with_context(|| format!("loading {}", w.display()))
 }
 
-/// `--zoom-view`: a finite factor in [0.5, 2], as a config's `zoom_view` must be.
+/// `--zoom-view`: what a config's `zoom_view` may be.
 fn zoom_factor(s: &str) -> Result<f32, String> {
-    let z: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
-    (z.is_finite() && (0.5..=2.0).contains(&z)).then_some(z).ok_or_else(|| format!("{z} must be in [0.5, 2]"))
+    check_zoom_view(s.parse().map_err(|_| format!("{s:?} is not a number"))?)
 }
 
-/// `--neutral-bias`: finite and within ±10, as a config's `neutral_bias` must be.
+/// `--neutral-bias`: what a config's `neutral_bias` may be.
 fn logit_bias(s: &str) -> Result<f32, String> {
-    let b: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
-    (b.is_finite() && b.abs() <= 10.0).then_some(b).ok_or_else(|| format!("{b} must be finite and within ±10"))
+    check_neutral_bias(s.parse().map_err(|_| format!("{s:?} is not a number"))?)
 }
 
 /// Each clip's logits as CSV: `clip_id,subject,truth,<class>…`, one row a clip.

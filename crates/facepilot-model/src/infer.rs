@@ -95,7 +95,7 @@ impl ExtraView {
 
 /// Adds rows of a view's logits to `sum`, reading a mirrored view's class `mirror[i]` as class
 /// `i` (`mirror`: [`GbaConfig::mirrored_classes`](crate::GbaConfig::mirrored_classes)).
-pub fn add_view(sum: &mut [f32], view: &[f32], mirrored: bool, mirror: &[usize]) {
+fn add_view(sum: &mut [f32], view: &[f32], mirrored: bool, mirror: &[usize]) {
     let k = mirror.len().max(1);
     for (row, v) in sum.chunks_exact_mut(k).zip(view.chunks_exact(k)) {
         for (i, s) in row.iter_mut().enumerate() {
@@ -105,7 +105,7 @@ pub fn add_view(sum: &mut [f32], view: &[f32], mirrored: bool, mirror: &[usize])
 }
 
 /// Divides summed logits by the number of views: their mean.
-pub fn mean_of_views(sum: &mut [f32], views: usize) {
+fn mean_of_views(sum: &mut [f32], views: usize) {
     let n = views.max(1) as f32;
     sum.iter_mut().for_each(|v| *v /= n);
 }

@@ -18,7 +18,7 @@ use burn::prelude::*;
 use burn::tensor::TensorData;
 use facepilot_data::preprocess::normalise_into;
 use facepilot_model::engine::FrameEngine;
-use facepilot_model::infer::{ExtraView, Readout, add_view, cpu, softmax_row, values};
+use facepilot_model::infer::{Readout, cpu, softmax_row, values};
 use facepilot_model::{Gba, GbaConfig};
 
 /// A trained network run frame by frame.
@@ -101,11 +101,11 @@ type Done = (Option<Vec<f32>>, u64);
 /// The worker's two ends: frames in, what each gave out.
 type Worker = (Sender<Job>, Receiver<Done>);
 
-/// The extra views of a frame, each with its own ring of features.
+/// The extra views of a frame (the readout's), each with its own ring of features.
 struct Views {
-    views: Vec<(ExtraView, View)>,
-    /// For each class, the class its mirror image is.
-    classes: Vec<usize>,
+    readout: Readout,
+    /// One per `readout.views`, in order.
+    rings: Vec<View>,
     /// One view's input, reused.
     scratch: Vec<f32>,
 }
@@ -114,20 +114,20 @@ impl Views {
     /// Adds a frame to every view; their windows' logits summed in class order, once full.
     fn push(&mut self, input: &[f32]) -> Option<Vec<f32>> {
         let mut sum: Option<Vec<f32>> = None;
-        for (spec, view) in &mut self.views {
+        for (spec, view) in self.readout.views.iter().zip(&mut self.rings) {
             self.scratch.clear();
             self.scratch.extend_from_slice(input);
             spec.apply(&mut self.scratch, view.size);
             if let Some(logits) = view.push(&self.scratch) {
                 let acc = sum.get_or_insert_with(|| vec![0.0; logits.len()]);
-                add_view(acc, &logits, spec.mirror, &self.classes);
+                self.readout.add(acc, spec, &logits);
             }
         }
         sum
     }
 
     fn clear(&mut self) {
-        self.views.iter_mut().for_each(|(_, v)| v.ring.clear());
+        self.rings.iter_mut().for_each(|v| v.ring.clear());
     }
 }
 
@@ -146,10 +146,10 @@ struct Extra {
 }
 
 impl Extra {
-    fn new(engine: Arc<FrameEngine>, net: &Gba, config: &GbaConfig, specs: &[ExtraView]) -> Self {
+    fn new(engine: Arc<FrameEngine>, net: &Gba, config: &GbaConfig, readout: &Readout) -> Self {
         let views = || Views {
-            views: specs.iter().map(|&v| (v, View::new(engine.clone(), net.clone(), config))).collect(),
-            classes: config.mirrored_classes(),
+            readout: readout.clone(),
+            rings: readout.views.iter().map(|_| View::new(engine.clone(), net.clone(), config)).collect(),
             scratch: Vec::new(),
         };
         let (jobs, inbox) = channel::<Job>();
@@ -230,7 +230,7 @@ impl StreamingRecognizer {
         let engine = Arc::new(FrameEngine::new(net));
         let folded = net.clone().fold();
         let readout = config.readout();
-        let extra = (!readout.views.is_empty()).then(|| Extra::new(engine.clone(), &folded, &config, &readout.views));
+        let extra = (!readout.views.is_empty()).then(|| Extra::new(engine.clone(), &folded, &config, &readout));
         let input = vec![0.0; 3 * size * size];
         Self { view: View::new(engine, folded, &config), extra, readout, input, config }
     }

@@ -71,10 +71,10 @@ fn evaluate_unseen(unseen: &Unseen) -> Evaluation {
 fn the_shipped_model_keeps_its_accuracy_on_unseen_subjects() {
     let e = evaluate_unseen(&CI_SET);
     let report = e.markdown();
-    // Measured on this set with the shipped config (four views: `flip_average`, `zoom_view`; and
-    // `neutral_bias`): 99.27 % accuracy, lowest recall 94 % (lip_bite, 47 of 50), neutral taken
-    // for a gesture 0 % (no bias: 99.45 %, 94 %, 0 %; two views: 99.27 %, 92 % (lip_bite), 0 %;
-    // one view: 98.91 %, 94 % (lip_bite), 0 %).
+    // Measured on this set with the shipped weights and config (four views: `flip_average`,
+    // `zoom_view`; and `neutral_bias`): 99.09 % accuracy, lowest recall 90 % (lip_bite, 45 of
+    // 50), neutral taken for a gesture 0 %. The weights before step 3 (talking faces), the same
+    // config: 99.27 %, 94 % (lip_bite), 0 %.
     assert!(e.accuracy >= 0.97, "accuracy {:.4}\n{report}", e.accuracy);
     assert!(e.min_recall.1 >= 0.88, "recall of {} is {:.3}\n{report}", e.min_recall.0, e.min_recall.1);
     assert!(e.neutral_as_gesture.unwrap() <= 0.04, "neutral taken for a gesture\n{report}");
@@ -82,9 +82,9 @@ fn the_shipped_model_keeps_its_accuracy_on_unseen_subjects() {
 
 /// The targets (≥ 99.5% accuracy, every recall ≥ 98%, neutral → gesture ≤ 0.5%) on
 /// the larger set, where a class's recall moves by 0.33 % a clip. Run with `-- --ignored` (about
-/// 3 minutes). Today's model passes it at the edge: 99.58 %, lowest recall 98.0 % (lip_bite, 6
-/// of 300), 1 of 300 neutral clips (0.33 %) taken for a gesture. Over all 13,090 unseen clips in
-/// models/README.md neutral → gesture is 0.59 % (7 of 1,190), the one target not met.
+/// 3 minutes). Today's model passes it: 99.58 %, lowest recall 98.0 % (lip_bite, 6 of 300, at
+/// the edge), no neutral clip taken for a gesture. Over all 13,090 unseen clips in
+/// models/README.md: 99.53 %, 98.32 % (lip_bite), 0.08 % (1 of 1,190).
 #[test]
 #[ignore]
 fn the_shipped_model_meets_the_targets_on_unseen_subjects() {

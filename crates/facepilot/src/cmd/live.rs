@@ -19,7 +19,8 @@ use facepilot_vision::{Event, FrameSource, Monitor, Pipeline};
 
 /// How the loop runs.
 pub struct LoopOptions<'a> {
-    /// Stop after this many seconds.
+    /// Stop after this many seconds of frames (by their capture times: with a `--fast` source
+    /// that is the frames' own clock, so a loaded machine still shows the whole script).
     pub duration_s: Option<f64>,
     /// A line per event on stderr.
     pub print: bool,
@@ -78,12 +79,8 @@ pub fn run_loop(
     if let Some(m) = &opts.monitor {
         m.lock().link = "connected".into(); // callers wait for the link before the loop
     }
+    let mut first_capture_us: Option<u64> = None;
     loop {
-        if let Some(d) = opts.duration_s
-            && t0.elapsed().as_secs_f64() >= d
-        {
-            break;
-        }
         if done_at.is_some_and(|t| t.elapsed() > Duration::from_millis(1500)) {
             break;
         }
@@ -91,6 +88,10 @@ pub fn run_loop(
             break;
         }
         let Some(frame) = source.next_frame()? else { break };
+        let first = *first_capture_us.get_or_insert(frame.captured_at_us);
+        if opts.duration_s.is_some_and(|d| frame.captured_at_us.saturating_sub(first) as f64 >= d * 1e6) {
+            break;
+        }
         if let Some(r) = recorder.as_mut() {
             r.write(&frame)?;
         }

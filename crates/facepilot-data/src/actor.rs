@@ -5,9 +5,9 @@
 
 use crate::clip::{FPS, Timing, apply_gesture, hold_frames};
 use crate::face::{Expression, Identity};
-use crate::gestures::CLASSES;
 use crate::render::Scene;
 use crate::rng::Rng;
+use facepilot_gestures::CLASSES;
 
 /// One scripted gesture.
 #[derive(Debug, Clone, PartialEq)]

@@ -4,9 +4,9 @@
 use serde::Serialize;
 
 use crate::face::{Expression, Identity};
-use crate::gestures::CLASSES;
 use crate::render::{Lighting, Scene};
 use crate::rng::Rng;
+use facepilot_gestures::CLASSES;
 
 /// Frames per second of every clip.
 pub const FPS: f32 = 30.0;

@@ -8,7 +8,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use crate::gestures::CLASSES;
+use facepilot_gestures::CLASSES;
 
 /// One clip on disk.
 #[derive(Debug, Clone, PartialEq)]

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use crate::clip::ClipSpec;
 use crate::face::Identity;
-use crate::gestures::CLASSES;
 use crate::rng::Rng;
+use facepilot_gestures::CLASSES;
 
 /// What to generate.
 #[derive(Debug, Clone)]

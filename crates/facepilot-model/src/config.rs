@@ -5,7 +5,7 @@ use burn::config::Config;
 use crate::infer::{ExtraView, Readout};
 
 /// The gesture classes of DESIGN §2, in id order (`neutral` first): the data crate's list.
-pub use facepilot_data::CLASSES as GESTURES_11;
+pub use facepilot_gestures::CLASSES as GESTURES_11;
 
 /// The single source of the network's hyper-parameters, saved as `config.json` beside weights.
 #[derive(Config, Debug, PartialEq)]

@@ -30,6 +30,22 @@ pub enum ModelError {
     /// The configuration cannot describe a network.
     #[error("invalid model config: {0}")]
     Config(String),
+    /// A model folder without weights in it.
+    #[error("{path}: {message}")]
+    Folder {
+        /// The folder.
+        path: PathBuf,
+        /// What is missing.
+        message: String,
+    },
+    /// A model's weights or config that could not be loaded.
+    #[error("loading {path}: {cause}")]
+    Load {
+        /// The weights file.
+        path: PathBuf,
+        /// Why not.
+        cause: Box<ModelError>,
+    },
     /// An input of the wrong shape.
     #[error("bad input shape: {0}")]
     Shape(String),

@@ -2,7 +2,7 @@
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
-use facepilot_data::augment::Augment;
+use facepilot_gestures::Augment;
 
 use crate::error::{ModelError, Result};
 use crate::gba::Gba;

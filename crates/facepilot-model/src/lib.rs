@@ -1,16 +1,19 @@
 //! The GhostNet-BiLSTM-Attention (GBA) facial-gesture network on burn.
 //!
-//! Layout: [`config`] (hyper-parameters, GhostNet's table), [`conv_bn`] and [`ghost`] (the
-//! building blocks), [`ghostnet`] (the backbone), [`attention`], [`lstm`], [`linear`], [`gba`]
-//! (the network, `frame_features` + `classify`), [`weights`] (safetensors with PyTorch/timm
-//! names), [`stats`] (parameters and MACs), [`npy`] (NumPy arrays), [`infer`] (inference
-//! helpers on plain `f32` buffers).
+//! Layout, in the order of a frame's path: [`config`] (hyper-parameters, GhostNet's table, the
+//! views inference reads), [`conv_bn`] and [`ghost`] (the building blocks), [`ghostnet`] (the
+//! backbone), [`attention`], [`linear`], [`lstm`], [`gba`] (the network, `frame_features` +
+//! `classify`), [`weights`] (safetensors with PyTorch/timm names), [`folder`] (model folders:
+//! weights with `config.json`), [`engine`] (the fast per-frame path on plain `f32` buffers),
+//! [`infer`] (inference helpers, the views' readout), [`stats`] (parameters and MACs), [`npy`]
+//! (NumPy arrays), [`error`].
 
 pub mod attention;
 pub mod config;
 pub mod conv_bn;
 pub mod engine;
 pub mod error;
+pub mod folder;
 pub mod gba;
 pub mod ghost;
 pub mod ghostnet;

@@ -81,13 +81,16 @@ impl TensorFile {
                 },
                 Dtype::F16 => StoredTensor::Float {
                     shape,
-                    values: le_chunks(data, u16::from_le_bytes).into_iter().map(f16_to_f32).collect(),
+                    values: le_chunks(data, u16::from_le_bytes)
+                        .into_iter()
+                        .map(|h| half::f16::from_bits(h).to_f32())
+                        .collect(),
                 },
                 Dtype::BF16 => StoredTensor::Float {
                     shape,
                     values: le_chunks(data, u16::from_le_bytes)
                         .into_iter()
-                        .map(|b| f32::from_bits((b as u32) << 16))
+                        .map(|b| half::bf16::from_bits(b).to_f32())
                         .collect(),
                 },
                 Dtype::I64 => StoredTensor::Int { shape, values: le_chunks(data, i64::from_le_bytes) },
@@ -158,28 +161,6 @@ fn le_chunks<const N: usize, T>(data: &[u8], f: fn([u8; N]) -> T) -> Vec<T> {
             f(a)
         })
         .collect()
-}
-
-fn f16_to_f32(h: u16) -> f32 {
-    let sign = ((h >> 15) as u32) << 31;
-    let exp = ((h >> 10) & 0x1f) as u32;
-    let frac = (h & 0x3ff) as u32;
-    let bits = match (exp, frac) {
-        (0, 0) => sign,
-        (0, f) => {
-            // Subnormal: renormalise.
-            let mut e = 127 - 15 + 1;
-            let mut f = f;
-            while f & 0x400 == 0 {
-                f <<= 1;
-                e -= 1;
-            }
-            sign | ((e as u32) << 23) | ((f & 0x3ff) << 13)
-        }
-        (0x1f, f) => sign | 0x7f80_0000 | (f << 13),
-        (e, f) => sign | ((e + 127 - 15) << 23) | (f << 13),
-    };
-    f32::from_bits(bits)
 }
 
 /// Loads tensors from a [`TensorFile`] into a module, collecting every mismatch.

@@ -1,4 +1,7 @@
-//! Parity with the PyTorch reference: `shared/golden/` (see its `manifest.json`).
+//! Parity with the PyTorch reference. A small width-0.5 case made by the reference lives in the
+//! repository (`tests/data/golden-small/`, see its README), so a plain clone tests parity; the
+//! full set in `../shared/golden/` (see its `manifest.json`) is an extra check, ignored unless
+//! `../shared` is there: `cargo test -- --ignored shared_` runs it.
 
 use std::path::PathBuf;
 
@@ -21,6 +24,11 @@ fn manifest_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")))
 }
 
+/// The repository's small golden case.
+fn small(name: &str) -> PathBuf {
+    manifest_dir().join("tests/data/golden-small").join(name)
+}
+
 /// `shared/golden`, beside the repository (or `$FACEPILOT_SHARED/golden`).
 fn golden(name: &str) -> PathBuf {
     let shared = std::env::var_os("FACEPILOT_SHARED")
@@ -32,7 +40,11 @@ fn golden(name: &str) -> PathBuf {
 }
 
 fn npy(name: &str) -> NpyArray {
-    NpyArray::read(&golden(name)).unwrap()
+    read(&golden(name))
+}
+
+fn read(path: &std::path::Path) -> NpyArray {
+    NpyArray::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 fn tensor<const D: usize>(a: &NpyArray, device: &Device) -> Tensor<D> {
@@ -41,20 +53,65 @@ fn tensor<const D: usize>(a: &NpyArray, device: &Device) -> Tensor<D> {
 
 /// Asserts `got` equals the golden array `name` in shape and within `TOL`.
 fn assert_close<const D: usize>(what: &str, got: Tensor<D>, name: &str) {
-    let want = npy(name);
+    assert_matches(what, got, &npy(name));
+}
+
+/// Asserts `got` equals `want` in shape and within `TOL`; a non-finite value on either side fails.
+fn assert_matches<const D: usize>(what: &str, got: Tensor<D>, want: &NpyArray) {
     assert_eq!(got.dims().to_vec(), want.shape, "{what}: shape");
     let got: Vec<f32> = got.into_data().convert::<f32>().try_into_vec().unwrap();
-    let (i, diff) = got
-        .iter()
-        .zip(&want.values)
-        .map(|(a, b)| (a - b).abs())
-        .enumerate()
-        .fold((0, 0.0f32), |m, (i, d)| if d > m.1 { (i, d) } else { m });
-    assert!(diff <= TOL, "{what}: max |diff| {diff:e} at {i} (got {}, want {})", got[i], want.values[i]);
+    if let Some((i, a, b)) = worst_mismatch(&got, &want.values, TOL) {
+        panic!("{what}: |diff| {:e} at {i} (got {a}, want {b}), over {TOL:e} or not finite", (a - b).abs());
+    }
+}
+
+/// The first pair further apart than `tol`, or not both finite (a NaN compares false to
+/// everything, so it is caught explicitly); `None` when all match.
+fn worst_mismatch(got: &[f32], want: &[f32], tol: f32) -> Option<(usize, f32, f32)> {
+    if got.len() != want.len() {
+        return Some((got.len().min(want.len()), f32::NAN, f32::NAN));
+    }
+    got.iter().zip(want).enumerate().find_map(|(i, (&a, &b))| {
+        let ok = a.is_finite() && b.is_finite() && (a - b).abs() <= tol;
+        (!ok).then_some((i, a, b))
+    })
 }
 
 #[test]
-fn whole_network_and_every_intermediate_match() {
+fn a_nan_or_a_length_mismatch_never_passes_for_equal() {
+    assert_eq!(worst_mismatch(&[1.0, 2.0], &[1.0, 2.00001], 1e-4), None);
+    assert_eq!(worst_mismatch(&[1.0, 2.0], &[1.0, 2.1], 1e-4).map(|m| m.0), Some(1));
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        assert!(worst_mismatch(&[bad], &[0.0], 1e-4).is_some(), "{bad} in ours");
+        assert!(worst_mismatch(&[0.0], &[bad], 1e-4).is_some(), "{bad} in theirs");
+        assert!(worst_mismatch(&[bad], &[bad], 1e-4).is_some(), "{bad} on both sides");
+    }
+    assert!(worst_mismatch(&[0.0], &[0.0, 1.0], 1e-4).is_some());
+}
+
+#[test]
+fn the_small_reference_case_matches_logits_and_frame_features() {
+    let device = Device::flex();
+    let (config, net) = Gba::load(&small("weights.safetensors"), &device).unwrap();
+    assert_eq!((config.num_classes, config.width), (11, 0.5));
+    let input = read(&small("input.npy"));
+    assert_eq!(input.shape, [1, 4, 3, 64, 64]);
+    let clip = tensor::<5>(&input, &device);
+    let logits = read(&small("logits.npy"));
+    let features = read(&small("frame_features.npy"));
+    assert_matches("logits", net.forward(clip.clone()), &logits);
+    assert_matches("folded logits", net.clone().fold().forward(clip.clone()), &logits);
+    let frames = clip.clone().reshape([4, 3, 64, 64]);
+    assert_matches("frame features", net.frame_features(frames.clone()), &features);
+    // The inference engine: the same features and logits.
+    let fast = FastGba::new(&net);
+    assert_matches("engine frame features", fast.engine.frame_features(frames), &features);
+    assert_matches("engine logits", fast.forward(clip), &logits);
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn shared_whole_network_and_every_intermediate_match() {
     let device = Device::flex();
     let (config, net) = Gba::load(&golden("gba_112_T8.safetensors"), &device).unwrap();
     assert_eq!(config.num_classes, 10);
@@ -90,7 +147,8 @@ fn whole_network_and_every_intermediate_match() {
 }
 
 #[test]
-fn bare_backbone_matches() {
+#[ignore = "needs ../shared"]
+fn shared_bare_backbone_matches() {
     let device = Device::flex();
     let mut bb = GhostNet::new(1.0, &device);
     let file = TensorFile::read(&golden("ghostnet_100_backbone.safetensors")).unwrap();
@@ -101,7 +159,8 @@ fn bare_backbone_matches() {
 }
 
 #[test]
-fn bare_bilstm_matches_batch_1_and_2() {
+#[ignore = "needs ../shared"]
+fn shared_bare_bilstm_matches_batch_1_and_2() {
     let device = Device::flex();
     let mut lstm = BiLstm::new(16, 8, &device);
     let file = TensorFile::read(&golden("lstm_16_8_bidir.safetensors")).unwrap();
@@ -117,7 +176,7 @@ fn bare_bilstm_matches_batch_1_and_2() {
 #[test]
 fn save_then_load_is_exact() {
     let device = Device::flex();
-    let src = golden("gba_112_T8.safetensors");
+    let src = small("weights.safetensors");
     let (config, net) = Gba::load(&src, &device).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("model.safetensors");

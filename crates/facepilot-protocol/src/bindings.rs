@@ -27,21 +27,24 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use facepilot_gestures::CLASSES;
+
 use crate::command::Command;
 
-/// The gestures of DESIGN §2 with their default commands (`neutral` sends none).
-pub const DEFAULT_BINDINGS: [(&str, Option<Command>); 11] = [
-    ("neutral", None),
-    ("smile", Some(Command::Forward)),
-    ("frown", Some(Command::Backward)),
-    ("raise_eyebrows", Some(Command::IncreaseSpeed)),
-    ("blink_left", Some(Command::TurnLeft)),
-    ("blink_right", Some(Command::TurnRight)),
-    ("mouth_open", Some(Command::Arm)),
-    ("puff_cheeks", Some(Command::Disarm)),
-    ("lip_bite", Some(Command::Pick)),
-    ("wink", Some(Command::Drop)),
-    ("head_tilt", Some(Command::RotateCamera)),
+/// DESIGN §2's default command of each gesture, in the order of [`CLASSES`] (`neutral` sends
+/// none).
+pub const DEFAULT_COMMANDS: [Option<Command>; CLASSES.len()] = [
+    None,
+    Some(Command::Forward),
+    Some(Command::Backward),
+    Some(Command::IncreaseSpeed),
+    Some(Command::TurnLeft),
+    Some(Command::TurnRight),
+    Some(Command::Arm),
+    Some(Command::Disarm),
+    Some(Command::Pick),
+    Some(Command::Drop),
+    Some(Command::RotateCamera),
 ];
 
 /// When a recognised gesture fires.
@@ -114,7 +117,7 @@ fn default_supersede() -> BTreeMap<String, String> {
 }
 
 fn default_bindings() -> BTreeMap<String, Command> {
-    DEFAULT_BINDINGS.iter().filter_map(|(g, c)| c.map(|c| (g.to_string(), c))).collect()
+    CLASSES.iter().zip(DEFAULT_COMMANDS).filter_map(|(g, c)| c.map(|c| (g.to_string(), c))).collect()
 }
 
 fn default_name() -> String {
@@ -122,7 +125,7 @@ fn default_name() -> String {
 }
 
 fn default_classes() -> Vec<String> {
-    DEFAULT_BINDINGS.iter().map(|(g, _)| g.to_string()).collect()
+    CLASSES.iter().map(|g| g.to_string()).collect()
 }
 
 /// A profile that cannot be used, naming what is wrong.

@@ -1,11 +1,11 @@
 //! facepilot's command link (DESIGN §5).
 //!
-//! Layout: [`command`] (the vocabulary), [`bindings`] (gesture → command profiles, TOML),
-//! [`message`] (the JSON messages), [`error`] (protocol errors → `error` replies), [`frame`]
-//! (newline framing over TCP, datagrams over UDP), [`fragment`] (UDP fragmentation and
-//! compression), [`session`] (exactly-once per `(client, seq)`), [`server`] (ports, sessions,
-//! heartbeats, state push; a backend moves the robots), [`client`] (hello, seq, heartbeats,
-//! reconnect, re-send), [`time`].
+//! Layout, in the order of a command's path: [`bindings`] (gesture → command profiles, TOML),
+//! [`command`] (the vocabulary), [`client`] (hello, seq, heartbeats, reconnect, re-send),
+//! [`message`] (the JSON messages), [`frame`] (newline framing over TCP, datagrams over UDP),
+//! [`fragment`] (UDP fragmentation and compression), [`error`] (protocol errors → `error`
+//! replies), [`server`] (ports, TCP and UDP, heartbeats, state push; a backend moves the
+//! robots), [`session`] (exactly-once per `(client, seq)`), [`time`].
 
 pub mod bindings;
 pub mod client;

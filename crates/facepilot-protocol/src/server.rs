@@ -4,22 +4,23 @@
 //! The server only speaks the protocol; a *backend* (the simulator, the serial bridge) moves
 //! the robots. It receives [`BackendRequest`]s and publishes every robot's state on a
 //! `watch` channel.
+//!
+//! Layout: this file (config, ports, what every message but a command does, the per-peer
+//! command worker), [`tcp`] (accept loop, connections), [`udp`] (the datagram loop).
 
-use std::collections::HashMap;
+mod tcp;
+mod udp;
+
 use std::net::{IpAddr, SocketAddr};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use bytes::BytesMut;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream, UdpSocket};
-use tokio::sync::{Semaphore, mpsc, oneshot, watch};
+use tokio::net::{TcpListener, UdpSocket};
+use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 
 use crate::command::Command;
 use crate::error::error_message;
-use crate::fragment::{Fragmenter, Reassembler};
-use crate::frame::{Frame, MAX_DATAGRAM, encode_line, next_frame, parse_datagram};
 use crate::message::{
     Ack, AckStatus, CommandMsg, HeartbeatAck, Message, PROTOCOL_VERSION, RobotPort, RobotState, Robots, Welcome,
 };
@@ -190,10 +191,10 @@ pub async fn serve(
     let (shutdown, _) = watch::channel(false);
     let mut tasks = Vec::new();
     for (i, l) in listeners {
-        tasks.push(tokio::spawn(accept_loop(Arc::clone(&shared), i, l, shutdown.subscribe())));
+        tasks.push(tokio::spawn(tcp::accept_loop(Arc::clone(&shared), i, l, shutdown.subscribe())));
     }
     for (i, u) in udps {
-        tasks.push(tokio::spawn(udp_loop(Arc::clone(&shared), i, u, shutdown.subscribe())));
+        tasks.push(tokio::spawn(udp::udp_loop(Arc::clone(&shared), i, u, shutdown.subscribe())));
     }
     Ok(RunningServer { ports, shutdown, tasks })
 }
@@ -201,49 +202,6 @@ pub async fn serve(
 /// Resolves once the shutdown flag is up (at once if it already is).
 async fn stopped(stop: &mut watch::Receiver<bool>) {
     let _ = stop.wait_for(|&down| down).await;
-}
-
-async fn accept_loop(shared: Arc<Shared>, robot: usize, listener: TcpListener, mut stop: watch::Receiver<bool>) {
-    let permits = Arc::new(Semaphore::new(shared.config.max_connections));
-    let mut conns = Vec::new();
-    let mut backoff = Duration::from_millis(10);
-    loop {
-        let accepted = tokio::select! {
-            _ = stopped(&mut stop) => break,
-            a = listener.accept() => a,
-        };
-        let (mut stream, peer) = match accepted {
-            Ok(a) => {
-                backoff = Duration::from_millis(10);
-                a
-            }
-            Err(e) => {
-                // Out of descriptors and the like: wait and retry rather than spin or die.
-                tracing::warn!("accept on robot {robot}: {e}; retrying in {backoff:?}");
-                tokio::time::sleep(backoff).await;
-                backoff = (backoff * 2).min(Duration::from_secs(1));
-                continue;
-            }
-        };
-        let _ = stream.set_nodelay(true);
-        let Ok(permit) = Arc::clone(&permits).try_acquire_owned() else {
-            let msg = error_message("too_many_connections", "connection limit reached; try later", None);
-            let _ = stream.write_all(&encode_line(&msg)).await;
-            continue;
-        };
-        let s = Arc::clone(&shared);
-        let stop_conn = stop.clone();
-        conns.retain(|h: &JoinHandle<()>| !h.is_finished());
-        conns.push(tokio::spawn(async move {
-            if let Err(e) = tcp_connection(s, robot, stream, stop_conn).await {
-                tracing::debug!("connection from {peer}: {e}");
-            }
-            drop(permit);
-        }));
-    }
-    for c in conns {
-        let _ = c.await;
-    }
 }
 
 /// What a connection knows about its peer.
@@ -403,141 +361,4 @@ async fn command(shared: &Shared, peer: &Peer, c: CommandMsg) -> Option<Message>
             }
         }
     })
-}
-
-async fn tcp_connection(
-    shared: Arc<Shared>,
-    robot: usize,
-    stream: TcpStream,
-    mut stop: watch::Receiver<bool>,
-) -> std::io::Result<()> {
-    let (mut rd, mut wr) = stream.into_split();
-    let mut buf = BytesMut::with_capacity(4096);
-    let mut peer = Peer { robot, client: None, subscribed: false, compress: false };
-    let (acks_tx, mut acks) = mpsc::unbounded_channel();
-    let worker = CommandWorker::start(Arc::clone(&shared), robot, (), acks_tx);
-    let mut tick = tokio::time::interval(shared.config.state_period);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    loop {
-        tokio::select! {
-            _ = stopped(&mut stop) => return Ok(()),
-            _ = tick.tick(), if peer.subscribed => {
-                let state = shared.states.borrow().get(robot).cloned().unwrap_or_default();
-                wr.write_all(&encode_line(&Message::State(state))).await?;
-            }
-            Some(((), ack)) = acks.recv() => wr.write_all(&encode_line(&ack)).await?,
-            n = rd.read_buf(&mut buf) => {
-                if n? == 0 {
-                    return Ok(()); // peer closed; a truncated last line is simply dropped
-                }
-                let mut out = Vec::new();
-                let mut close = false;
-                while let Some(frame) = next_frame(&mut buf) {
-                    match frame {
-                        Frame::Message(Message::Command(c)) => worker.submit(peer.client.clone(), c),
-                        Frame::Message(m) => {
-                            let (replies, c) = handle(&shared, &mut peer, m);
-                            out.extend(replies.iter().flat_map(encode_line));
-                            if c {
-                                close = true;
-                                break;
-                            }
-                        }
-                        Frame::Bad(e) => out.extend(encode_line(&e.to_message())),
-                        Frame::Oversize(e) => {
-                            out.extend(encode_line(&e.to_message()));
-                            close = true;
-                            break;
-                        }
-                    }
-                }
-                if !out.is_empty() {
-                    wr.write_all(&out).await?;
-                }
-                if close {
-                    let _ = wr.shutdown().await;
-                    return Ok(());
-                }
-            }
-        }
-    }
-}
-
-/// A UDP peer, by source address.
-struct UdpPeer {
-    peer: Peer,
-    fragmenter: Fragmenter,
-    last_seen: Instant,
-    worker: CommandWorker,
-}
-
-async fn udp_loop(shared: Arc<Shared>, robot: usize, socket: UdpSocket, mut stop: watch::Receiver<bool>) {
-    let mut peers: HashMap<SocketAddr, UdpPeer> = HashMap::new();
-    let mut reassembler = Reassembler::new(Duration::from_secs(1));
-    let mut buf = vec![0u8; 64 * 1024];
-    // Command replies from every peer's worker, with the address they go to.
-    let (acks_tx, mut acks) = mpsc::unbounded_channel::<(SocketAddr, Message)>();
-    let mut tick = tokio::time::interval(shared.config.state_period);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    loop {
-        tokio::select! {
-            _ = stopped(&mut stop) => return,
-            _ = tick.tick() => {
-                // Forget peers silent for a minute; push state to subscribers.
-                peers.retain(|_, p| p.last_seen.elapsed() < Duration::from_secs(60));
-                let state = shared.states.borrow().get(robot).cloned().unwrap_or_default();
-                for (addr, p) in peers.iter_mut().filter(|(_, p)| p.peer.subscribed) {
-                    for d in p.fragmenter.datagrams(&Message::State(state.clone())) {
-                        let _ = socket.send_to(&d, *addr).await;
-                    }
-                }
-            }
-            Some((to, ack)) = acks.recv() => {
-                if let Some(p) = peers.get_mut(&to) {
-                    for d in p.fragmenter.datagrams(&ack) {
-                        let _ = socket.send_to(&d, to).await;
-                    }
-                }
-            }
-            r = socket.recv_from(&mut buf) => {
-                let Ok((n, from)) = r else { continue };
-                let entry = peers.entry(from).or_insert_with(|| UdpPeer {
-                    peer: Peer { robot, client: None, subscribed: false, compress: false },
-                    fragmenter: Fragmenter::default(),
-                    last_seen: Instant::now(),
-                    worker: CommandWorker::start(Arc::clone(&shared), robot, from, acks_tx.clone()),
-                });
-                entry.last_seen = Instant::now();
-                let msg = match parse_datagram(&buf[..n]) {
-                    Ok(Message::Fragment(f)) => match reassembler.push(from, f, Instant::now()) {
-                        Ok(Some(m)) => Ok(m),
-                        Ok(None) => continue,
-                        Err(e) => Err(e),
-                    },
-                    other => other,
-                };
-                let replies = match msg {
-                    Ok(Message::Command(c)) => {
-                        entry.worker.submit(entry.peer.client.clone(), c);
-                        vec![]
-                    }
-                    Ok(m) => {
-                        let (replies, close) = handle(&shared, &mut entry.peer, m);
-                        entry.fragmenter.compress = entry.peer.compress;
-                        if close {
-                            entry.peer.client = None;
-                        }
-                        replies
-                    }
-                    Err(e) => vec![e.to_message()],
-                };
-                for r in replies {
-                    for d in entry.fragmenter.datagrams(&r) {
-                        debug_assert!(d.len() <= MAX_DATAGRAM);
-                        let _ = socket.send_to(&d, from).await;
-                    }
-                }
-            }
-        }
-    }
 }

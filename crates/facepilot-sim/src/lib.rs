@@ -1,9 +1,9 @@
 //! facepilot's robot simulator (DESIGN §6).
 //!
-//! Layout: [`arena`] (layout and courses), [`robot`] (a robot's command state machine),
-//! [`world`] (rapier3d bodies, forces, gripper, watchdog, fixed 120 Hz step), [`course`]
-//! (gates and lap timer), [`server`] (the world behind facepilot-protocol's server, paced to
-//! real time).
+//! Layout, in the order of a command's path: [`server`] (the world behind facepilot-protocol's
+//! server, paced to real time), [`robot`] (a robot's command state machine, angles wrapped
+//! once), [`world`] (rapier3d bodies, forces, gripper, watchdog, fixed 120 Hz step), [`arena`]
+//! (layout and courses), [`course`] (gates and lap timer).
 
 pub mod arena;
 pub mod course;

@@ -5,8 +5,8 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use facepilot_data::dataset::{self, Dataset};
-use facepilot_data::preprocess::{Square, crop_resize, normalise_into};
 use facepilot_data::rng::Rng;
+use facepilot_gestures::{Square, crop_resize, normalise_into};
 use rayon::prelude::*;
 
 use crate::error::{Result, TrainError};

@@ -1,19 +1,27 @@
 //! Training and evaluation of the GBA gesture network (DESIGN §3–4).
 //!
-//! Layout: [`clips`] (a data set in memory and the windows cut from its clips), [`train`] (one
-//! run: Adam, early stopping, checkpoints, metrics), [`pretrain`] (frame pre-training), [`cv`] (folds and hold-outs), [`eval`]
-//! (the report), [`plot`] (confusion matrix and training curves as PNG), [`error`].
+//! Layout, in the order of a run's data: [`clips`] (a data set in memory and the windows cut
+//! from its clips), [`step`] (a batch, its weighted loss and sharded gradients, an Adam step),
+//! [`pretrain`] (frame pre-training), [`train`] (one run: epochs, early stopping, checkpoints),
+//! [`metrics`] (`metrics.csv`), [`predict`] (a model's logits on the evaluation windows),
+//! [`cv`] (folds, hold-outs and k-fold cross-validation), [`eval`] (the report), [`plot`]
+//! (confusion matrix and training curves as PNG), [`error`].
 
 pub mod clips;
 pub mod cv;
 pub mod error;
 pub mod eval;
 mod font;
+pub mod metrics;
 pub mod plot;
+pub mod predict;
 pub mod pretrain;
+pub mod step;
 pub mod train;
 
 pub use clips::{Clip, ClipSet, Sampling};
 pub use error::{Result, TrainError};
 pub use eval::Evaluation;
-pub use train::{EpochRecord, Init, Progress, RunData, RunOutcome, RunState, TrainOptions, train_run};
+pub use metrics::EpochRecord;
+pub use predict::predict_windows;
+pub use train::{Init, Progress, RunData, RunOutcome, RunState, TrainOptions, train_run};

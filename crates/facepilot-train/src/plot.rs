@@ -8,7 +8,7 @@ use image::{Rgb, RgbImage};
 use crate::error::{Result, file_err};
 use crate::eval::Evaluation;
 use crate::font::{glyph, text_width};
-use crate::train::EpochRecord;
+use crate::metrics::EpochRecord;
 
 const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
 const INK: Rgb<u8> = Rgb([30, 30, 40]);

@@ -8,15 +8,15 @@ use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::AdamConfig;
-use facepilot_data::augment::Augment;
-use facepilot_data::preprocess::normalise_into;
+use facepilot_data::augment;
 use facepilot_data::rng::Rng;
+use facepilot_gestures::normalise_into;
 use facepilot_model::Gba;
 use facepilot_model::linear::Linear;
 use rayon::prelude::*;
 
 use crate::clips::ClipSet;
-use crate::train::descend;
+use crate::step::descend;
 
 /// The network's frame path with a temporary classifier on top.
 #[derive(Module, Debug)]
@@ -93,7 +93,7 @@ pub fn pretrain_frames(
                     let mut r = Rng::derive(seed ^ epoch as u64, i as u64, j as u64);
                     let f = pick_frame(set, i, neutral, &mut r);
                     normalise_into(&set.clips[i].frames[f], s, dst);
-                    Augment::random(&mut r).apply(dst, s, set.clips[i].label) as i64
+                    augment::random(&mut r).apply(dst, s, set.clips[i].label) as i64
                 })
                 .collect();
             let b = chunk.len();

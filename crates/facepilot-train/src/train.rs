@@ -4,24 +4,22 @@
 //! Run folder: `best.safetensors`, `last.safetensors`, `config.json` (the network and its frame
 //! sampling, what `predict`, `eval` and the stream reload), `metrics.csv`, `state.json`.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
-use burn::prelude::*;
-use burn::tensor::TensorData;
-use facepilot_data::augment::Augment;
+use burn::optim::AdamConfig;
 use facepilot_data::rng::Rng;
 use facepilot_model::engine::FastGba;
-use facepilot_model::infer::{Readout, argmax, cpu, values};
+use facepilot_model::infer::{Readout, cpu};
 use facepilot_model::{Gba, GbaConfig};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::clips::{ClipSet, Sampling};
 use crate::error::{Result, TrainError, file_err};
+use crate::metrics::{EpochRecord, write_metrics};
+use crate::predict::predict_windows;
+use crate::step::{descend, fill_batch, loss_and_correct};
 
 /// Options of a training run.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -82,25 +80,6 @@ impl Default for TrainOptions {
             neutral_weight: 1.0,
         }
     }
-}
-
-/// One epoch's figures (a row of `metrics.csv`).
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct EpochRecord {
-    /// 1-based epoch.
-    pub epoch: usize,
-    /// Mean training loss.
-    pub train_loss: f64,
-    /// Training accuracy (on augmented windows).
-    pub train_acc: f64,
-    /// Validation loss.
-    pub val_loss: f64,
-    /// Validation accuracy.
-    pub val_acc: f64,
-    /// Learning rate of the epoch.
-    pub lr: f64,
-    /// Wall time of the epoch, seconds.
-    pub seconds: f64,
 }
 
 /// What a run reports while it goes.
@@ -198,199 +177,6 @@ impl RunFiles {
     }
 }
 
-/// Writes the normalised, augmented windows of `idx` and their labels.
-pub fn fill_batch(
-    set: &ClipSet,
-    sampling: Sampling,
-    idx: &[usize],
-    augment: bool,
-    rng_seed: u64,
-    train: bool,
-    idle_windows: f32,
-) -> (Vec<f32>, Vec<i64>) {
-    let s = set.size;
-    let neutral = set.classes.iter().position(|c| c == "neutral");
-    let per = sampling.frames * 3 * s * s;
-    let mut x = vec![0f32; idx.len() * per];
-    let labels: Vec<i64> = x
-        .par_chunks_exact_mut(per)
-        .zip(idx.par_iter())
-        .enumerate()
-        .map(|(k, (dst, &i))| {
-            let clip = &set.clips[i];
-            let mut rng = Rng::derive(rng_seed, i as u64, k as u64);
-            let idle = match neutral {
-                Some(n) if train && clip.label != n && idle_windows > 0.0 && rng.chance(idle_windows) => {
-                    sampling.idle_start(clip, &mut rng).map(|start| (start, n))
-                }
-                _ => None,
-            };
-            let (start, label) = match idle {
-                Some(w) => w,
-                None if train => (sampling.train_start(clip, &mut rng), clip.label),
-                None => (sampling.eval_start(clip), clip.label),
-            };
-            sampling.fill(clip, s, start, dst);
-            let label = if augment { Augment::random(&mut rng).apply(dst, s, label) } else { label };
-            label as i64
-        })
-        .collect();
-    (x, labels)
-}
-
-/// The weight of a row labelled `y` (`class_weights` empty: 1).
-fn row_weight(class_weights: &[f32], y: i64) -> f32 {
-    class_weights.get(y as usize).copied().unwrap_or(1.0)
-}
-
-/// Cross-entropy of logits rows against labels (plain floats), each row weighted by its class's
-/// weight (`class_weights` empty: all 1): the weighted sum, the sum of the weights and the
-/// correct count.
-pub fn loss_and_correct(logits: &[f32], k: usize, labels: &[i64], class_weights: &[f32]) -> (f64, f64, usize) {
-    let (mut loss, mut weight) = (0.0, 0.0);
-    let mut correct = 0;
-    for (row, &y) in logits.chunks_exact(k).zip(labels) {
-        let w = row_weight(class_weights, y) as f64;
-        let m = row.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
-        let lse = m + row.iter().map(|v| (v - m).exp()).sum::<f32>().ln();
-        loss += w * (lse - row[y as usize]) as f64;
-        weight += w;
-        correct += (argmax(row) == y as usize) as usize;
-    }
-    (loss, weight, correct)
-}
-
-/// The gradients of the mean cross-entropy of `forward(model, x)` against `labels` (`x` of shape
-/// `shape`, rows first), with the summed loss (the rows times their mean) and the correct count.
-/// `class_weights`, one per class or empty for all 1, weight each row by its label's class; the
-/// mean is over the whole batch's weights.
-///
-/// The batch is split into `shards` parts whose forward and backward passes run on threads of
-/// their own: burn's CPU operations alone keep only about 1.2 of this machine's 2 cores busy.
-/// Each shard works on a fork of `model` (fresh autograd leaves, the same parameter ids), its
-/// loss weighted by its share of the rows, so the summed gradients are the whole batch's mean
-/// gradient. BatchNorm normalises each shard by its own statistics (as data-parallel PyTorch
-/// does without SyncBatchNorm); its running statistics are averaged over the shards.
-pub fn sharded_grads<M, const D: usize, F>(
-    model: &M,
-    class_weights: &[f32],
-    x: &[f32],
-    shape: [usize; D],
-    labels: &[i64],
-    shards: usize,
-    forward: F,
-) -> (GradientsParams, f64, usize)
-where
-    M: Module + Clone + Send,
-    F: Fn(&M, Tensor<D>) -> Tensor<2> + Sync,
-{
-    let rows = shape[0].max(1);
-    let per = x.len() / rows;
-    let chunk = rows.div_ceil(shards.clamp(1, rows));
-    let row_weights: Vec<f32> = labels.iter().map(|&y| row_weight(class_weights, y)).collect();
-    let total_weight: f32 = row_weights.iter().sum();
-    // The model's own device: autodiff tracking is part of it.
-    let device = model.devices().into_iter().next().unwrap_or_else(|| cpu().autodiff());
-    let run = |m: M, lo: usize, hi: usize| {
-        let m = m.fork(&device);
-        let mut dims = shape;
-        dims[0] = hi - lo;
-        let xt = Tensor::<D>::from_data(TensorData::new(x[lo * per..hi * per].to_vec(), dims), &device);
-        let logits = forward(&m, xt);
-        let ys = &labels[lo..hi];
-        let targets = Tensor::<2, Int>::from_data(TensorData::new(ys.to_vec(), [hi - lo, 1]), &device);
-        let w = Tensor::<2>::from_data(TensorData::new(row_weights[lo..hi].to_vec(), [hi - lo, 1]), &device);
-        // This shard's part of the batch's weighted mean of −log p(label).
-        let picked = burn::tensor::activation::log_softmax(logits.clone(), 1).gather(1, targets);
-        let loss = (picked * w).sum().neg().div_scalar(total_weight as f64);
-        let grads = GradientsParams::from_grads(loss.backward(), &m);
-        let k = logits.dims()[1];
-        let (l, _, c) = loss_and_correct(&values(logits.detach()), k, ys, class_weights);
-        (grads, l, c)
-    };
-    let bounds: Vec<(usize, usize)> = (0..rows).step_by(chunk).map(|lo| (lo, (lo + chunk).min(rows))).collect();
-    let parts: Vec<(GradientsParams, f64, usize)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = bounds[1..]
-            .iter()
-            .map(|&(lo, hi)| {
-                let m = model.clone();
-                let run = &run;
-                scope.spawn(move || run(m, lo, hi))
-            })
-            .collect();
-        let mut parts = vec![run(model.clone(), bounds[0].0, bounds[0].1)];
-        // A shard that panicked is a bug in burn or here: raise it again on this thread.
-        parts.extend(handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))));
-        parts
-    });
-    let mut acc = burn::optim::GradientsAccumulator::<M>::new();
-    let (mut loss, mut correct) = (0.0, 0);
-    for (g, l, c) in parts {
-        acc.accumulate(model, g);
-        loss += l;
-        correct += c;
-    }
-    (acc.grads(), loss * rows as f64 / (total_weight as f64).max(f64::MIN_POSITIVE), correct)
-}
-
-/// One Adam step on [`sharded_grads`]; returns the updated model, the summed loss and the
-/// correct count of the batch.
-#[allow(clippy::too_many_arguments)]
-pub fn descend<M, const D: usize, F>(
-    model: M,
-    optim: &mut burn::optim::ModuleOptimizer,
-    class_weights: &[f32],
-    lr: f64,
-    x: &[f32],
-    shape: [usize; D],
-    labels: &[i64],
-    shards: usize,
-    forward: F,
-) -> (M, f64, usize)
-where
-    M: Module + Clone + Send,
-    F: Fn(&M, Tensor<D>) -> Tensor<2> + Sync,
-{
-    let (grads, loss, correct) = sharded_grads(&model, class_weights, x, shape, labels, shards, forward);
-    (optim.step(lr, model, grads), loss, correct)
-}
-
-/// Logits of the evaluation windows of `idx`, with the fast inference path, read as the config's
-/// [`GbaConfig::readout`] says: each window's logits averaged with those of its views (mirrored,
-/// zoomed) of the window one frame earlier, as the stream runs them, plus its bias.
-pub fn predict_windows(
-    net: &FastGba,
-    set: &ClipSet,
-    sampling: Sampling,
-    idx: &[usize],
-    batch: usize,
-    readout: &Readout,
-) -> Vec<f32> {
-    let device = cpu();
-    let s = set.size;
-    let shape = |n: usize| [n, sampling.frames, 3, s, s];
-    let mut out = Vec::new();
-    for chunk in idx.chunks(batch.max(1)) {
-        let (mut x, _) = fill_batch(set, sampling, chunk, false, 0, false, 0.0);
-        let mut logits =
-            values(net.forward(Tensor::from_data(TensorData::new(x.clone(), shape(chunk.len())), &device)));
-        for view in &readout.views {
-            // The extra views' windows end a frame earlier, as the stream has them (see its docs).
-            let per = sampling.frames * 3 * s * s;
-            x.par_chunks_exact_mut(per).zip(chunk.par_iter()).for_each(|(dst, &i)| {
-                let clip = &set.clips[i];
-                sampling.fill(clip, s, sampling.eval_start(clip).saturating_sub(1), dst);
-                view.apply(dst, s);
-            });
-            let v = values(net.forward(Tensor::from_data(TensorData::new(x.clone(), shape(chunk.len())), &device)));
-            readout.add(&mut logits, view, &v);
-        }
-        readout.finish(&mut logits);
-        out.extend(logits);
-    }
-    out
-}
-
 /// The validation loss (weighted as in training) and accuracy.
 fn validate(net: &Gba, set: &ClipSet, sampling: Sampling, idx: &[usize], k: usize, weights: &[f32]) -> (f64, f64) {
     if idx.is_empty() {
@@ -401,49 +187,6 @@ fn validate(net: &Gba, set: &ClipSet, sampling: Sampling, idx: &[usize], k: usiz
     let labels: Vec<i64> = idx.iter().map(|&i| set.clips[i].label as i64).collect();
     let (loss, weight, correct) = loss_and_correct(&logits, k, &labels, weights);
     (loss / weight, correct as f64 / idx.len() as f64)
-}
-
-fn write_metrics(path: &Path, history: &[EpochRecord]) -> Result<()> {
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(file_err(path))?);
-    writeln!(f, "epoch,train_loss,train_acc,val_loss,val_acc,lr,seconds").map_err(file_err(path))?;
-    for r in history {
-        writeln!(
-            f,
-            "{},{:.6},{:.6},{:.6},{:.6},{:.6e},{:.2}",
-            r.epoch, r.train_loss, r.train_acc, r.val_loss, r.val_acc, r.lr, r.seconds
-        )
-        .map_err(file_err(path))?;
-    }
-    f.flush().map_err(file_err(path))
-}
-
-/// Reads a run's `metrics.csv` (for the curves of `eval`).
-pub fn read_metrics(path: &Path) -> Result<Vec<EpochRecord>> {
-    let text = std::fs::read_to_string(path).map_err(file_err(path))?;
-    let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let v: Vec<f64> = line
-            .split(',')
-            .map(|x| x.trim().parse::<f64>())
-            .collect::<std::result::Result<_, _>>()
-            .map_err(|e| TrainError::File { path: path.to_path_buf(), message: format!("line {}: {e}", i + 1) })?;
-        if v.len() != 7 {
-            return Err(TrainError::File {
-                path: path.to_path_buf(),
-                message: format!("line {}: expected 7 columns, got {}", i + 1, v.len()),
-            });
-        }
-        out.push(EpochRecord {
-            epoch: v[0] as usize,
-            train_loss: v[1],
-            train_acc: v[2],
-            val_loss: v[3],
-            val_acc: v[4],
-            lr: v[5],
-            seconds: v[6],
-        });
-    }
-    Ok(out)
 }
 
 fn cosine_lr(opts: &TrainOptions, epoch: usize) -> f64 {
@@ -466,6 +209,7 @@ fn fresh_state(opts: &TrainOptions) -> RunState {
 }
 
 /// The network a run starts from.
+#[derive(Debug, Clone)]
 pub enum Init {
     /// PyTorch's default initialisation (seeded by burn).
     Fresh,
@@ -715,8 +459,6 @@ pub fn train_run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::nn::loss::CrossEntropyLossConfig;
-    use facepilot_model::linear::Linear;
 
     #[test]
     fn the_neutral_weight_needs_a_neutral_class_and_a_positive_value() {
@@ -729,55 +471,5 @@ mod tests {
         }
         let e = class_weights(&classes[..1], 2.0).unwrap_err().to_string();
         assert!(e.contains("needs a neutral class"), "{e}");
-    }
-
-    /// The gradients of a batch split over threads are those of the whole batch, however it is
-    /// split (a model without BatchNorm, whose shards see the same function), with class weights
-    /// or without; without, they are burn's cross-entropy's.
-    #[test]
-    fn sharded_gradients_are_the_whole_batch_gradient_weighted_or_not() {
-        let device = cpu().autodiff();
-        let model = Linear::new(6, 4, true, &device);
-        let rows = 7;
-        let x: Vec<f32> = (0..rows * 6).map(|i| ((i * 37 % 11) as f32 - 5.0) / 4.0).collect();
-        let labels: Vec<i64> = (0..rows as i64).map(|i| i % 4).collect();
-        let grads = |weights: &[f32], shards| {
-            let (g, loss, correct) =
-                sharded_grads(&model, weights, &x, [rows, 6], &labels, shards, |m: &Linear, x| m.forward(x));
-            let w: Tensor<2> = g.get(model.weight.id).expect("a weight gradient");
-            let b: Tensor<1> = g.get(model.bias.as_ref().unwrap().id).expect("a bias gradient");
-            (values(w), values(b), loss, correct)
-        };
-        // Unweighted, the loss is burn's cross-entropy (its mean over the rows).
-        let plain = grads(&[], 1);
-        let logits = model.forward(Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, 6]), &device));
-        let targets = Tensor::<1, Int>::from_data(TensorData::new(labels.clone(), [rows]), &device);
-        let burn_ce = CrossEntropyLossConfig::new().init(&device).forward(logits, targets);
-        let burn_w: Tensor<2> = GradientsParams::from_grads(burn_ce.backward(), &model).get(model.weight.id).unwrap();
-        for (a, b) in plain.0.iter().zip(values(burn_w)) {
-            assert!((a - b).abs() < 1e-5, "ours {a} vs burn's {b}");
-        }
-        // Weights of 1 are no weights; a heavier class changes the gradient.
-        let ones = grads(&[1.0; 4], 1);
-        assert!(plain.0.iter().zip(&ones.0).all(|(a, b)| (a - b).abs() < 1e-6));
-        let heavy: &[f32] = &[3.0, 1.0, 1.0, 1.0];
-        let weighted = grads(heavy, 1);
-        assert!(plain.0.iter().zip(&weighted.0).any(|(a, b)| (a - b).abs() > 1e-3), "class 0 weighs more");
-        // The loss reported is the rows times the weighted mean.
-        let out = values(model.forward(Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, 6]), &device)));
-        let (l, w, _) = loss_and_correct(&out, 4, &labels, heavy);
-        assert!((w - 11.0).abs() < 1e-9, "two rows of class 0 at 3, five at 1: {w}");
-        assert!((weighted.2 - l * rows as f64 / w).abs() < 1e-4 && (weighted.2 - plain.2).abs() > 1e-3);
-        for weights in [&[][..], heavy] {
-            let whole = grads(weights, 1);
-            assert!(whole.0.iter().any(|v| v.abs() > 1e-3), "a gradient to compare: {:?}", whole.0);
-            for shards in [2, 3, 7, 20] {
-                let split = grads(weights, shards);
-                for (a, b) in whole.0.iter().chain(&whole.1).zip(split.0.iter().chain(&split.1)) {
-                    assert!((a - b).abs() < 1e-5, "{shards} shards, weights {weights:?}: {a} vs {b}");
-                }
-                assert!((whole.2 - split.2).abs() < 1e-4 && whole.3 == split.3, "{shards} shards: loss, correct");
-            }
-        }
     }
 }

@@ -67,7 +67,7 @@ fn a_short_training_run_rises_well_above_chance_resumes_where_it_stopped_and_fin
     // The run folder reloads as a model, with its frame sampling.
     let (cfg, _) = facepilot_model::Gba::load(&run.join("best.safetensors"), &facepilot_model::infer::cpu()).unwrap();
     assert_eq!((cfg.frames, cfg.frame_stride, cfg.class_names.clone()), (4, 2, classes));
-    let metrics = facepilot_train::train::read_metrics(&run.join("metrics.csv")).unwrap();
+    let metrics = facepilot_train::metrics::read_metrics(&run.join("metrics.csv")).unwrap();
     assert_eq!(metrics.len(), out.state.epochs_done);
 
     // Resuming: a run with nothing left to do is an error naming the option to raise.

@@ -47,6 +47,14 @@ impl std::fmt::Display for Adjustment {
     }
 }
 
+/// What a calibration changed, on one line.
+pub fn calibration_text(changes: &[Adjustment]) -> String {
+    if changes.is_empty() {
+        return "no threshold changed (the resting face scores no gesture near its threshold)".into();
+    }
+    changes.iter().map(|c| c.to_string()).collect::<Vec<_>>().join("; ")
+}
+
 /// Gathers the resting face's scores for `seconds` of capture time.
 #[derive(Debug, Clone)]
 pub struct Calibration {

@@ -208,7 +208,7 @@ mod tests {
     use super::*;
 
     fn classes() -> Vec<String> {
-        facepilot_data::CLASSES.iter().map(|s| s.to_string()).collect()
+        facepilot_gestures::CLASSES.iter().map(|s| s.to_string()).collect()
     }
 
     fn probs(class: usize, p: f32) -> Vec<f32> {

@@ -4,7 +4,7 @@
 
 use std::io::Cursor;
 
-use facepilot_data::preprocess::{Square, crop_resize};
+use facepilot_gestures::{Square, crop_resize};
 
 /// SeetaFace's frontal detection model, shipped with the rustface crate (BSD-2).
 static SEETA_MODEL: &[u8] = include_bytes!("../assets/seeta_fd_frontal_v1.0.bin");

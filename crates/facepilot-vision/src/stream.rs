@@ -16,7 +16,7 @@ use std::sync::mpsc::{Receiver, Sender, channel};
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
-use facepilot_data::preprocess::normalise_into;
+use facepilot_gestures::normalise_into;
 use facepilot_model::engine::FrameEngine;
 use facepilot_model::infer::{Readout, cpu, softmax_row, values};
 use facepilot_model::{Gba, GbaConfig};

@@ -2,7 +2,6 @@
 //! script: when the face was there, what the actor was doing (synthetic sources), every class's
 //! probability and the events the frame caused.
 
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use facepilot_model::infer::argmax;
@@ -13,7 +12,7 @@ use crate::source::{Frame, SourceError};
 
 /// Writes `frame,t_ms,performing,face,top,<class…>,event` rows.
 pub struct Trace {
-    out: BufWriter<std::fs::File>,
+    out: csv::Writer<std::fs::File>,
     path: PathBuf,
     first_us: Option<u64>,
     classes: Vec<String>,
@@ -22,9 +21,12 @@ pub struct Trace {
 impl Trace {
     /// Creates `path` with a header for `classes` (logit order).
     pub fn create(path: &Path, classes: &[String]) -> Result<Self, SourceError> {
-        let err = |e: std::io::Error| SourceError::Io { path: path.to_path_buf(), message: e.to_string() };
-        let mut out = BufWriter::new(std::fs::File::create(path).map_err(err)?);
-        writeln!(out, "frame,t_ms,performing,face,top,{},event", classes.join(",")).map_err(err)?;
+        let mut out = csv::Writer::from_path(path).map_err(|e| csv_err(path, e))?;
+        let header = ["frame", "t_ms", "performing", "face", "top"]
+            .into_iter()
+            .chain(classes.iter().map(String::as_str))
+            .chain(["event"]);
+        out.write_record(header).map_err(|e| csv_err(path, e))?;
         Ok(Self { out, path: path.to_path_buf(), first_us: None, classes: classes.to_vec() })
     }
 
@@ -34,12 +36,12 @@ impl Trace {
         let t_ms = frame.captured_at_us.saturating_sub(first) as f64 / 1e3;
         let performing = frame.truth.as_ref().and_then(|t| t.performing).map(|i| i.to_string()).unwrap_or_default();
         let (top, probs) = match &out.probabilities {
-            Some(p) => {
-                let name = self.classes.get(argmax(p)).cloned().unwrap_or_default();
-                (name, p.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(","))
-            }
+            Some(p) => (
+                self.classes.get(argmax(p)).cloned().unwrap_or_default(),
+                p.iter().map(|v| format!("{v:.4}")).collect(),
+            ),
             // The window is not full yet: empty cells.
-            None => (String::new(), vec![""; self.classes.len()].join(",")),
+            None => (String::new(), vec![String::new(); self.classes.len()]),
         };
         let events: Vec<String> = out
             .events
@@ -50,21 +52,22 @@ impl Trace {
                 Event::FaceBack { .. } => "FACE_BACK".into(),
             })
             .collect();
-        let err = |e: std::io::Error| SourceError::Io { path: self.path.clone(), message: e.to_string() };
-        writeln!(
-            self.out,
-            "{},{t_ms:.1},{performing},{},{top},{probs},{}",
-            frame.index,
-            u8::from(out.face.is_some()),
-            events.join(" ")
-        )
-        .map_err(err)
+        let row =
+            [frame.index.to_string(), format!("{t_ms:.1}"), performing, u8::from(out.face.is_some()).to_string(), top]
+                .into_iter()
+                .chain(probs)
+                .chain([events.join(" ")]);
+        self.out.write_record(row).map_err(|e| csv_err(&self.path, e))
     }
 
     /// Writes what is buffered.
     pub fn flush(&mut self) -> Result<(), SourceError> {
         self.out.flush().map_err(|e| SourceError::Io { path: self.path.clone(), message: e.to_string() })
     }
+}
+
+fn csv_err(path: &Path, e: csv::Error) -> SourceError {
+    SourceError::Io { path: path.to_path_buf(), message: e.to_string() }
 }
 
 #[cfg(test)]

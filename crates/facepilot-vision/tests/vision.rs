@@ -138,11 +138,7 @@ fn the_streaming_recognizer_matches_the_network_on_each_window() {
             // The batch network on the same window: frames n-7, n-5, n-3, n-1.
             let mut x = vec![0f32; 4 * 3 * 48 * 48];
             for (k, i) in (n - 7..n).step_by(2).enumerate() {
-                facepilot_data::preprocess::normalise_into(
-                    &crops[i],
-                    48,
-                    &mut x[k * 3 * 48 * 48..(k + 1) * 3 * 48 * 48],
-                );
+                facepilot_gestures::normalise_into(&crops[i], 48, &mut x[k * 3 * 48 * 48..(k + 1) * 3 * 48 * 48]);
             }
             let t = facepilot_model::infer::clip_tensor(x, &[1, 4, 3, 48, 48], &cpu()).unwrap();
             let want = softmax_row(&values(fast.forward(t)));

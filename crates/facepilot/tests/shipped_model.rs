@@ -8,7 +8,7 @@ use facepilot_model::Gba;
 use facepilot_model::engine::FastGba;
 use facepilot_model::infer::{ExtraView, clip_tensor, cpu, softmax_row, values};
 use facepilot_protocol::bindings::Profile;
-use facepilot_train::train::predict_windows;
+use facepilot_train::predict_windows;
 use facepilot_train::{ClipSet, Evaluation, Sampling};
 use facepilot_vision::source::{FrameSource, Pace, SyntheticSource};
 use facepilot_vision::{FaceMode, Pipeline};
@@ -125,7 +125,7 @@ fn the_views_average_reads_a_left_blink_as_left() {
         let window = |end: usize| {
             let mut x = vec![0f32; t * plane];
             for (k, i) in (end - span..end).step_by(stride).enumerate() {
-                facepilot_data::preprocess::normalise_into(&crops[i], s, &mut x[k * plane..(k + 1) * plane]);
+                facepilot_gestures::normalise_into(&crops[i], s, &mut x[k * plane..(k + 1) * plane]);
             }
             x
         };

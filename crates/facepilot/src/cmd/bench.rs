@@ -6,6 +6,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use burn::prelude::*;
 use clap::{Args, Subcommand};
+use facepilot_demo::stats::{percentile, sorted};
 use facepilot_model::engine::FastGba;
 use facepilot_model::infer::cpu;
 use facepilot_model::{Gba, GbaConfig};
@@ -90,16 +91,16 @@ fn time(case: &str, runs: usize, warmup: usize, mut f: impl FnMut()) -> Timing {
     for _ in 0..warmup {
         f();
     }
-    let mut ms: Vec<f64> = (0..runs.max(1))
-        .map(|_| {
-            let t0 = Instant::now();
-            f();
-            t0.elapsed().as_secs_f64() * 1e3
-        })
-        .collect();
-    ms.sort_by(f64::total_cmp);
-    let median = if ms.len() % 2 == 1 { ms[ms.len() / 2] } else { (ms[ms.len() / 2 - 1] + ms[ms.len() / 2]) / 2.0 };
-    Timing { case: case.into(), median_ms: median, p90_ms: ms[(0.9 * (ms.len() - 1) as f64) as usize], runs: ms.len() }
+    let ms = sorted(
+        (0..runs.max(1))
+            .map(|_| {
+                let t0 = Instant::now();
+                f();
+                t0.elapsed().as_secs_f64() * 1e3
+            })
+            .collect(),
+    );
+    Timing { case: case.into(), median_ms: percentile(&ms, 0.5), p90_ms: percentile(&ms, 0.9), runs: ms.len() }
 }
 
 /// Runs `facepilot bench`.
@@ -256,14 +257,6 @@ fn run_ort(script: &PathBuf, threads: usize, runs: usize, warmup: usize) -> Resu
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().rev().find(|l| l.trim_start().starts_with('{')).unwrap_or("");
     serde_json::from_str(line).with_context(|| format!("parsing the anchor's output: {text}"))
-}
-
-/// The `q` quantile of sorted values (NaN when empty).
-pub(super) fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 fn bench_link(l: LinkBench, common: &Common) -> Result<()> {

@@ -12,15 +12,14 @@ use facepilot_data::actor::{Actor, Script};
 use facepilot_model::infer::cpu;
 use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
-use facepilot_train::train::descend;
+use facepilot_train::step::descend;
 use facepilot_vision::face::{CROP_PER_BOX, FaceBox, FaceDetector};
 use facepilot_vision::source::SyntheticSource;
 use facepilot_vision::{FaceMode, FrameSource, Pace, Pipeline};
 use serde_json::json;
 
 use super::Common;
-use super::bench::percentile;
-use super::eval::load_model;
+use facepilot_demo::stats::{percentile, sorted};
 
 /// `bench pipeline`.
 #[derive(Args, Debug)]
@@ -52,16 +51,10 @@ pub struct TrainBench {
     steps: usize,
 }
 
-/// `v` sorted, for [`percentile`].
-fn sorted(mut v: Vec<f64>) -> Vec<f64> {
-    v.sort_by(f64::total_cmp);
-    v
-}
-
 /// Frames through the whole recognizer, as fast as they come.
 pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
     facepilot_model::infer::set_threads(1);
-    let (config, net) = load_model(&b.model)?;
+    let (config, net) = facepilot_model::folder::load(&b.model)?;
     let profile = Profile::default();
     let script = Script::random(b.frames as f32 / 30.0, 3);
     let mut rows = Vec::new();

@@ -200,7 +200,7 @@ async fn drive(mut client: Client, addr: &str) -> Result<()> {
 /// `--source`: the recognizer loop against the robot at `--connect`.
 fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) -> Result<()> {
     facepilot_model::infer::set_threads(1);
-    let (config, net) = super::eval::load_model(&a.model)?;
+    let (config, net) = facepilot_model::folder::load(&a.model)?;
     let profile = match &a.profile {
         Some(p) => Profile::load(p).with_context(|| format!("loading {}", p.display()))?,
         None => Profile::default(),
@@ -222,13 +222,13 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
     let rt = runtime()?;
     let _guard = rt.enter();
     let mut client = Client::start(a.link.config(&a.connect));
-    super::live::wait_connected(&mut client, Duration::from_secs(5))?;
+    facepilot_vision::wait_connected(&mut client, Duration::from_secs(5))?;
     let monitor = gui.map(|ready| {
         let m = Monitor::new(&source.describe(), pipeline.classes(), pipeline.thresholds());
         ready.send(m.clone());
         m
     });
-    let lo = super::live::LoopOptions {
+    let lo = facepilot_vision::LoopOptions {
         duration_s: a.duration,
         print: true,
         record: a.record.as_deref(),
@@ -236,10 +236,10 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
         pilot: None,
         monitor: monitor.clone(),
     };
-    let (log, _) = super::live::run_loop(source.as_mut(), &mut pipeline, &mut client, lo)?;
+    let (log, _) = facepilot_vision::run_loop(source.as_mut(), &mut pipeline, &mut client, lo)?;
     client.shutdown();
     let truth = source.actor_mut().map(|actor| actor.performances.clone());
-    let summary = facepilot_vision::score::summarise(&log, truth.as_deref());
+    let summary = facepilot_demo::summarise(&log, truth.as_deref());
     if let Some(p) = &a.summary {
         std::fs::write(p, serde_json::to_string_pretty(&summary)?)
             .with_context(|| format!("writing {}", p.display()))?;

@@ -9,17 +9,14 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Args;
 use facepilot_data::actor::Script;
+use facepilot_demo::{Pilot, Summary, summarise};
 use facepilot_protocol::bindings::Profile;
 use facepilot_protocol::server::ServerConfig;
 use facepilot_protocol::{Client, ClientConfig};
 use facepilot_sim::{Arena, World, server::start};
-use facepilot_vision::pilot::Pilot;
-use facepilot_vision::score::{Summary, summarise};
 use facepilot_vision::source::SyntheticSource;
-use facepilot_vision::{FaceMode, FrameSource, Monitor, Pace, Pipeline};
+use facepilot_vision::{FaceMode, FrameSource, LoopOptions, Monitor, Pace, Pipeline, Steer, run_loop, wait_connected};
 
-use super::eval::load_model;
-use super::live::{LoopOptions, run_loop, wait_connected};
 use super::runtime;
 use super::window::WindowArgs;
 
@@ -104,12 +101,13 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let addr = format!("127.0.0.1:{}", sim.server.ports[0].tcp);
     let window = a.window.clone();
     let handle = rt.handle().clone();
+    let pilot = Pilot::new(&arena).map_err(anyhow::Error::msg)?;
     let summary = if windowed {
         super::window::alongside("facepilot demo", Some((&sim, arena)), &window, move |ready| {
-            drive(a, &addr, &handle, Some(ready))
+            drive(a, pilot, &addr, &handle, Some(ready))
         })
     } else {
-        drive(a, &addr, &handle, None)
+        drive(a, pilot, &addr, &handle, None)
     };
     let _ = rt.block_on(sim.shutdown());
     summary.map(|_| ())
@@ -117,12 +115,18 @@ pub fn run(a: DemoArgs) -> Result<()> {
 
 /// The actor, the recognizer and the link against the simulator at `addr`, until the course is
 /// done or the time is up, then the summary (printed, and to `--json`); with `gui`, the loop's
-/// monitor goes to the window first.
-fn drive(a: DemoArgs, addr: &str, rt: &tokio::runtime::Handle, gui: Option<super::window::Ready>) -> Result<Summary> {
+/// monitor goes to the window first; `pilot` drives the course unless `--script` is given.
+fn drive(
+    a: DemoArgs,
+    pilot: Pilot,
+    addr: &str,
+    rt: &tokio::runtime::Handle,
+    gui: Option<super::window::Ready>,
+) -> Result<Summary> {
     let _guard = rt.enter();
     // One core for the recognizer, the other for the actor's renderer, the link and the sim.
     facepilot_model::infer::set_threads(1);
-    let (config, net) = load_model(&a.model)?;
+    let (config, net) = facepilot_model::folder::load(&a.model)?;
     let profile = match &a.profile {
         Some(p) => Profile::load(p).with_context(|| format!("loading {}", p.display()))?,
         None => Profile::default(),
@@ -133,12 +137,12 @@ fn drive(a: DemoArgs, addr: &str, rt: &tokio::runtime::Handle, gui: Option<super
     };
     let calibration_s = facepilot_vision::calibrate::lead_s(a.calibrate, config.window_span());
     let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
-    let (script, pilot) = match &a.script {
+    let (script, pilot): (Script, Option<Box<dyn Steer>>) = match &a.script {
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             (Script::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?, None)
         }
-        None => (Script::default(), Some(Pilot::default())),
+        None => (Script::default(), Some(Box::new(pilot))),
     };
     let script = script.delayed(calibration_s as f32);
     let seconds = a.duration.unwrap_or(if pilot.is_some() { 180.0 } else { script.duration_s() as f64 + 1.0 });

@@ -2,15 +2,15 @@
 //! confusion matrix (CSV and PNG), the training curves, per-subject and per-lighting accuracy.
 
 use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
+use facepilot_model::GbaConfig;
 use facepilot_model::config::{check_neutral_bias, check_zoom_view};
 use facepilot_model::engine::FastGba;
-use facepilot_model::infer::cpu;
-use facepilot_model::{Gba, GbaConfig};
-use facepilot_train::train::{predict_windows, read_metrics};
+use facepilot_train::metrics::read_metrics;
+use facepilot_train::predict_windows;
 use facepilot_train::{ClipSet, Evaluation, Sampling, plot};
 
 use super::Common;
@@ -50,29 +50,6 @@ pub struct EvalArgs {
     common: Common,
 }
 
-/// The weights file of a model folder (or the file itself).
-pub fn weights_of(model: &Path) -> Result<PathBuf> {
-    if model.is_file() {
-        return Ok(model.to_path_buf());
-    }
-    if !model.is_dir() {
-        bail!("{}: no such model folder or weights file", model.display());
-    }
-    for name in ["model.safetensors", "best.safetensors"] {
-        let p = model.join(name);
-        if p.is_file() {
-            return Ok(p);
-        }
-    }
-    bail!("{}: no model.safetensors or best.safetensors in it", model.display())
-}
-
-/// Loads a model folder: its config and network (validation mode, plain CPU device).
-pub fn load_model(model: &Path) -> Result<(GbaConfig, Gba)> {
-    let w = weights_of(model)?;
-    Gba::load(&w, &cpu()).with_context(|| format!("loading {}", w.display()))
-}
-
 /// `--zoom-view`: what a config's `zoom_view` may be.
 fn zoom_factor(s: &str) -> Result<f32, String> {
     check_zoom_view(s.parse().map_err(|_| format!("{s:?} is not a number"))?)
@@ -98,7 +75,7 @@ fn scores_csv(set: &ClipSet, logits: &[f32]) -> String {
 /// Runs `facepilot eval`.
 pub fn run(a: EvalArgs) -> Result<()> {
     a.common.apply();
-    let (config, net) = load_model(&a.model)?;
+    let (config, net) = facepilot_model::folder::load(&a.model)?;
     let sampling = Sampling { frames: config.frames, stride: config.frame_stride };
     let classes = config.classes();
     let quiet = a.common.quiet || a.common.json;

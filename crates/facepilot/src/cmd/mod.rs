@@ -7,7 +7,6 @@ pub mod demo;
 pub mod eval;
 pub mod generate;
 pub mod info;
-pub mod live;
 pub mod predict;
 pub mod robot;
 pub mod send;

@@ -7,10 +7,8 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use facepilot_model::GbaConfig;
-use facepilot_model::infer::Readout;
 use facepilot_train::cv::{self, SplitKind};
-use facepilot_train::train::predict_windows;
-use facepilot_train::{ClipSet, Evaluation, Init, Progress, RunData, Sampling, TrainOptions, train_run};
+use facepilot_train::{ClipSet, Init, Progress, RunData, Sampling, TrainOptions, train_run};
 use serde_json::json;
 
 use super::Common;
@@ -316,43 +314,32 @@ pub fn run(a: TrainArgs) -> Result<()> {
         return Ok(());
     }
 
-    let folds = cv::folds(&set, &all, kind, a.folds, a.seed)?;
-    let mut rows = Vec::new();
-    let (mut accs, mut f1s) = (Vec::new(), Vec::new());
-    for (f, fold) in folds.iter().enumerate() {
-        let dir = a.out.join(format!("fold_{}", f + 1));
-        let (train, val) = cv::holdout(&set, &fold.train, kind, 5, a.seed + f as u64)?;
-        let rep = Reporter { tty, quiet, prefix: format!("fold {}/{} ", f + 1, a.folds) };
-        let data = RunData { set: &set, train: &train, val_set: &set, val: &val };
-        let out = train_run(data, &config, &opts, &dir, init(), &mut |p| rep.report(p))?;
-        let fast = facepilot_model::engine::FastGba::new(&out.best);
-        let logits = predict_windows(&fast, &set, sampling, &fold.test, 16, &Readout::default());
-        let e = Evaluation::compute(&set, &fold.test, &logits);
-        std::fs::write(dir.join("report.md"), e.markdown()).with_context(|| format!("writing {}", dir.display()))?;
-        if !quiet {
-            eprintln!(
-                "fold {}/{}: test accuracy {:.2}% on {} clips (best epoch {}, {:.0} s)",
-                f + 1,
-                a.folds,
-                e.accuracy * 100.0,
-                e.clips,
-                out.state.best_epoch,
-                out.seconds
-            );
-        }
-        accs.push(e.accuracy);
-        f1s.push(e.macro_f1);
-        rows.push(json!({
-            "fold": f + 1, "train_clips": train.len(), "val_clips": val.len(), "test_clips": fold.test.len(),
-            "accuracy": e.accuracy, "macro_f1": e.macro_f1, "min_recall": e.min_recall,
-            "best_epoch": out.state.best_epoch, "seconds": out.seconds, "train_clips_per_s": out.clips_per_s,
-        }));
-    }
-    let (am, asd) = cv::mean_std(&accs);
-    let (fm, fsd) = cv::mean_std(&f1s);
-    let summary = json!({
-        "split": kind, "folds": rows, "accuracy_mean": am, "accuracy_std": asd, "macro_f1_mean": fm, "macro_f1_std": fsd,
-    });
+    let mut progress =
+        |f: usize, p: Progress| Reporter { tty, quiet, prefix: format!("fold {}/{} ", f + 1, a.folds) }.report(p);
+    let cv = cv::cross_validate(
+        &set,
+        &config,
+        &opts,
+        kind,
+        a.folds,
+        &a.out,
+        &init(),
+        &mut progress,
+        &mut |r: &cv::FoldResult| {
+            if !quiet {
+                eprintln!(
+                    "fold {}/{}: test accuracy {:.2}% on {} clips (best epoch {}, {:.0} s)",
+                    r.fold,
+                    a.folds,
+                    r.accuracy * 100.0,
+                    r.test_clips,
+                    r.best_epoch,
+                    r.seconds
+                );
+            }
+        },
+    )?;
+    let summary = serde_json::to_value(&cv)?;
     write_json(&a.out.join("cv.json"), &summary)?;
     if a.common.json {
         println!("{summary}");
@@ -361,10 +348,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
             "{}-fold {:?} cross-validation: accuracy {:.2}% ± {:.2}, macro F1 {:.4} ± {:.4} ({})",
             a.folds,
             kind,
-            am * 100.0,
-            asd * 100.0,
-            fm,
-            fsd,
+            cv.accuracy_mean * 100.0,
+            cv.accuracy_std * 100.0,
+            cv.macro_f1_mean,
+            cv.macro_f1_std,
             a.out.join("cv.json").display()
         );
     }

@@ -5,6 +5,9 @@
 
 use facepilot_protocol::command::Command;
 use facepilot_protocol::message::RobotState;
+use facepilot_sim::Arena;
+use facepilot_sim::robot::wrap;
+use facepilot_vision::live::Steer;
 
 /// Where the pilot is in the course.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,8 +28,6 @@ pub enum Phase {
     Done,
 }
 
-const PARCEL: (f32, f32) = (2.5, -1.0);
-const ZONE: (f32, f32) = (-1.5, -3.0);
 /// Centre-to-centre distance at which to stop for the parcel (the gripper reaches ~0.75 m).
 const PICK_STOP_M: f32 = 1.0;
 const ZONE_STOP_M: f32 = 0.55;
@@ -36,6 +37,10 @@ const ZONE_STOP_M: f32 = 0.55;
 pub struct Pilot {
     /// Current phase.
     pub phase: Phase,
+    /// Where the course's parcel starts.
+    parcel: (f32, f32),
+    /// The centre of the course's drop zone.
+    zone: (f32, f32),
     setup: usize,
     backed: bool,
     picks: usize,
@@ -45,15 +50,8 @@ pub struct Pilot {
     driving: bool,
 }
 
-impl Default for Pilot {
-    fn default() -> Self {
-        Self { phase: Phase::Setup, setup: 0, backed: false, picks: 0, stop_m: PICK_STOP_M, driving: false }
-    }
-}
-
 fn angle_to(s: &RobotState, p: (f32, f32)) -> f32 {
-    let a = (p.1 - s.pose.y).atan2(p.0 - s.pose.x) - s.pose.yaw;
-    (a + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI
+    wrap((p.1 - s.pose.y).atan2(p.0 - s.pose.x) - s.pose.yaw)
 }
 
 fn dist(s: &RobotState, p: (f32, f32)) -> f32 {
@@ -61,6 +59,26 @@ fn dist(s: &RobotState, p: (f32, f32)) -> f32 {
 }
 
 impl Pilot {
+    /// A pilot for `arena`'s course: its parcel and drop zone, read from the simulator's layout.
+    pub fn new(arena: &Arena) -> Result<Self, String> {
+        let course = arena.course.as_ref().ok_or("the pilot needs a course (--course gates)")?;
+        let parcel = arena
+            .objects
+            .iter()
+            .find(|o| o.name == course.parcel)
+            .ok_or_else(|| format!("the course's parcel {:?} is not in the arena", course.parcel))?;
+        Ok(Self {
+            phase: Phase::Setup,
+            parcel: (parcel.x, parcel.y),
+            zone: course.zone,
+            setup: 0,
+            backed: false,
+            picks: 0,
+            stop_m: PICK_STOP_M,
+            driving: false,
+        })
+    }
+
     /// The next gesture, given the robot's latest state (`None`: wait).
     pub fn decide(&mut self, s: &RobotState) -> Option<&'static str> {
         match s.last_command {
@@ -90,17 +108,17 @@ impl Pilot {
                 Phase::Outbound => {
                     if !s.armed {
                         // Stopped by the parcel (or disarmed by a misread): go on from there.
-                        if dist(s, PARCEL) <= self.stop_m + 0.15 {
+                        if dist(s, self.parcel) <= self.stop_m + 0.15 {
                             self.phase = Phase::Pick;
                             continue;
                         }
                         return Some("mouth_open");
                     }
-                    let d = dist(s, PARCEL);
+                    let d = dist(s, self.parcel);
                     if d <= self.stop_m {
                         return Some("puff_cheeks");
                     }
-                    let err = angle_to(s, PARCEL);
+                    let err = angle_to(s, self.parcel);
                     if d > 1.2 && err.abs() > 0.35 {
                         return Some(if err > 0.0 { "blink_left" } else { "blink_right" });
                     }
@@ -132,7 +150,7 @@ impl Pilot {
                     return Some("lip_bite");
                 }
                 Phase::Return => {
-                    let d = dist(s, ZONE);
+                    let d = dist(s, self.zone);
                     if d <= ZONE_STOP_M || (!s.armed && d <= ZONE_STOP_M + 0.3) {
                         if s.armed {
                             return Some("puff_cheeks");
@@ -143,7 +161,7 @@ impl Pilot {
                     if !s.armed {
                         return Some("mouth_open");
                     }
-                    let err = angle_to(s, ZONE);
+                    let err = angle_to(s, self.zone);
                     if err.abs() > 0.3 {
                         return Some(if err > 0.0 { "blink_left" } else { "blink_right" });
                     }
@@ -177,5 +195,15 @@ impl Pilot {
                 Phase::Done => return None,
             }
         }
+    }
+}
+
+impl Steer for Pilot {
+    fn decide(&mut self, state: &RobotState) -> Option<&'static str> {
+        Pilot::decide(self, state)
+    }
+
+    fn done(&self) -> bool {
+        self.phase == Phase::Done
     }
 }

@@ -4,83 +4,13 @@
 
 use std::collections::BTreeMap;
 
-use facepilot_data::CLASSES;
 use facepilot_data::actor::Performance;
-use facepilot_protocol::command::Command;
+use facepilot_gestures::CLASSES;
+use facepilot_vision::calibrate::{Adjustment, calibration_text};
+use facepilot_vision::live::{Sent, SessionLog};
 use serde::Serialize;
 
-use crate::calibrate::Adjustment;
-
-/// A command the loop sent.
-#[derive(Debug, Clone)]
-pub struct Sent {
-    /// Its sequence number.
-    pub seq: u64,
-    /// The gesture that fired it (`None` for the face-lost `STOP`).
-    pub gesture: Option<String>,
-    /// The command.
-    pub command: Command,
-    /// The firing frame.
-    pub frame: u64,
-    /// Its capture time, µs.
-    pub captured_at_us: u64,
-    /// When it was handed to the link, µs.
-    pub sent_at_us: u64,
-}
-
-/// The robot's answer to a command.
-#[derive(Debug, Clone, Copy)]
-pub struct Acked {
-    /// When the robot executed it (server clock, the same machine here), µs.
-    pub executed_at_us: u64,
-    /// Sent → ack, µs.
-    pub round_trip_us: u64,
-    /// Refused by the robot's rules (e.g. PCK with nothing in reach).
-    pub refused: bool,
-}
-
-/// Everything a session recorded.
-#[derive(Debug, Clone, Default)]
-pub struct SessionLog {
-    /// Commands sent, in order.
-    pub sent: Vec<Sent>,
-    /// Answers by seq.
-    pub acks: BTreeMap<u64, Acked>,
-    /// Capture time of every frame, by index.
-    pub frame_times: Vec<u64>,
-    /// Recognizer time per frame, µs.
-    pub processing_us: Vec<u64>,
-    /// Recognizer time off the loop's thread (the extra views), µs in all.
-    pub background_us: u64,
-    /// Wall time of the session, s.
-    pub wall_s: f64,
-    /// Face-lost stops.
-    pub face_lost: usize,
-    /// The course's time, when the robot finished it.
-    pub course_time_s: Option<f64>,
-    /// Gates passed / total, parcel delivered.
-    pub course: Option<(usize, usize, bool)>,
-    /// What the user's calibration changed, when there was one.
-    pub calibration: Option<Vec<Adjustment>>,
-}
-
-/// Median and 99th percentile, ms.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
-pub struct Percentiles {
-    /// Median.
-    pub p50: f64,
-    /// 99th percentile.
-    pub p99: f64,
-}
-
-fn percentiles(mut v: Vec<f64>) -> Option<Percentiles> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
-    Some(Percentiles { p50: at(0.5), p99: at(0.99) })
-}
+use crate::stats::{Percentiles, percentiles};
 
 /// The summary `demo` prints and writes as JSON.
 #[derive(Debug, Clone, Serialize)]
@@ -206,14 +136,6 @@ pub fn summarise(log: &SessionLog, performances: Option<&[Performance]>) -> Summ
     }
 }
 
-/// What a calibration changed, on one line.
-pub fn calibration_text(changes: &[Adjustment]) -> String {
-    if changes.is_empty() {
-        return "no threshold changed (the resting face scores no gesture near its threshold)".into();
-    }
-    changes.iter().map(|c| c.to_string()).collect::<Vec<_>>().join("; ")
-}
-
 impl Summary {
     /// A human-readable report.
     pub fn text(&self) -> String {
@@ -270,6 +192,8 @@ impl Summary {
 mod tests {
     use super::*;
     use facepilot_data::clip::Timing;
+    use facepilot_protocol::command::Command;
+    use facepilot_vision::live::Acked;
 
     #[test]
     fn commands_are_attributed_to_the_gestures_that_caused_them() {

@@ -2,16 +2,17 @@
 //! understood: gestures map straight to their default commands here, each taking effect 0.6 s
 //! after the previous one (a gesture's length plus the recognizer's delay).
 
+use facepilot_demo::pilot::{Phase, Pilot};
 use facepilot_protocol::bindings::Profile;
 use facepilot_sim::{Arena, World};
-use facepilot_vision::pilot::{Phase, Pilot};
 
 #[test]
 fn the_pilot_finishes_the_course() {
     let names = vec!["r0".to_string()];
-    let mut world = World::new(Arena::with_course("gates").unwrap(), &names);
+    let arena = Arena::with_course("gates").unwrap();
+    let mut pilot = Pilot::new(&arena).unwrap();
+    let mut world = World::new(arena, &names);
     let profile = Profile::default();
-    let mut pilot = Pilot::default();
     let mut gestures = Vec::new();
     for _ in 0..200 {
         world.alive(0);

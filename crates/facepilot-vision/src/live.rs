@@ -1,21 +1,108 @@
 //! The real-time loop shared by `control --source` and `demo`: frames → recognizer → events →
-//! commands over the link, acks and robot state back; optionally a pilot steering the
-//! synthetic actor from the robot's state. Runs on the calling thread; the link lives on the
-//! tokio runtime the caller entered.
+//! commands over the link, acks and robot state back, all of it kept in a [`SessionLog`];
+//! optionally something that steers the synthetic actor from the robot's state (the demo's
+//! pilot, a [`Steer`]). Runs on the calling thread; the link lives on the tokio runtime the
+//! caller entered.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result};
-use facepilot_data::CLASSES;
+use facepilot_gestures::CLASSES;
 use facepilot_protocol::message::RobotState;
 use facepilot_protocol::{AckStatus, Client, ClientEvent, Command, now_us};
-use facepilot_vision::monitor::{CommandStatus, LiveFrame, LogEntry};
-use facepilot_vision::pilot::{Phase, Pilot};
-use facepilot_vision::score::{Acked, Sent, SessionLog, calibration_text};
-use facepilot_vision::source::Recorder;
-use facepilot_vision::trace::Trace;
-use facepilot_vision::{Event, FrameSource, Monitor, Pipeline};
+
+use crate::calibrate::{Adjustment, calibration_text};
+use crate::monitor::{CommandStatus, LiveFrame, LogEntry};
+use crate::source::{Recorder, SourceError};
+use crate::trace::Trace;
+use crate::{Event, FrameSource, Monitor, Pipeline};
+
+/// Why the loop stopped early, or could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    /// The frames could not be read.
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    /// `--record`'s file could not be written.
+    #[error("opening the recording: {0}")]
+    Record(SourceError),
+    /// `--trace`'s file could not be written.
+    #[error("opening the trace: {0}")]
+    Trace(SourceError),
+    /// The server answered the hello with an error.
+    #[error("the server refused us: {code}: {message}")]
+    Refused {
+        /// The error's code.
+        code: String,
+        /// Its message.
+        message: String,
+    },
+    /// No connection came up in time.
+    #[error("no connection to the robot within {0:.0} s")]
+    NoConnection(f64),
+}
+
+/// Chooses the synthetic actor's next gesture from what the robot does (the demo's pilot).
+pub trait Steer {
+    /// The next gesture, by class name, given the robot's latest state (`None`: wait).
+    fn decide(&mut self, state: &RobotState) -> Option<&'static str>;
+    /// Whether it has nothing left to do (the loop then ends, once the last acks are in).
+    fn done(&self) -> bool;
+}
+
+/// A command the loop sent.
+#[derive(Debug, Clone)]
+pub struct Sent {
+    /// Its sequence number.
+    pub seq: u64,
+    /// The gesture that fired it (`None` for the face-lost `STOP`).
+    pub gesture: Option<String>,
+    /// The command.
+    pub command: Command,
+    /// The firing frame.
+    pub frame: u64,
+    /// Its capture time, µs.
+    pub captured_at_us: u64,
+    /// When it was handed to the link, µs.
+    pub sent_at_us: u64,
+}
+
+/// The robot's answer to a command.
+#[derive(Debug, Clone, Copy)]
+pub struct Acked {
+    /// When the robot executed it (server clock, the same machine here), µs.
+    pub executed_at_us: u64,
+    /// Sent → ack, µs.
+    pub round_trip_us: u64,
+    /// Refused by the robot's rules (e.g. PCK with nothing in reach).
+    pub refused: bool,
+}
+
+/// Everything a session recorded.
+#[derive(Debug, Clone, Default)]
+pub struct SessionLog {
+    /// Commands sent, in order.
+    pub sent: Vec<Sent>,
+    /// Answers by seq.
+    pub acks: BTreeMap<u64, Acked>,
+    /// Capture time of every frame, by index.
+    pub frame_times: Vec<u64>,
+    /// Recognizer time per frame, µs.
+    pub processing_us: Vec<u64>,
+    /// Recognizer time off the loop's thread (the extra views), µs in all.
+    pub background_us: u64,
+    /// Wall time of the session, s.
+    pub wall_s: f64,
+    /// Face-lost stops.
+    pub face_lost: usize,
+    /// The course's time, when the robot finished it.
+    pub course_time_s: Option<f64>,
+    /// Gates passed / total, parcel delivered.
+    pub course: Option<(usize, usize, bool)>,
+    /// What the user's calibration changed, when there was one.
+    pub calibration: Option<Vec<Adjustment>>,
+}
 
 /// How the loop runs.
 pub struct LoopOptions<'a> {
@@ -29,7 +116,7 @@ pub struct LoopOptions<'a> {
     /// Write the per-frame probabilities here (CSV).
     pub trace: Option<&'a Path>,
     /// Steer the synthetic actor from the robot's state.
-    pub pilot: Option<Pilot>,
+    pub pilot: Option<Box<dyn Steer>>,
     /// Publish the live state here, for a window (which may also ask the loop to stop).
     pub monitor: Option<Monitor>,
 }
@@ -39,17 +126,19 @@ fn line(t0: Instant, text: &str) {
 }
 
 /// Waits up to `timeout` for the link to come up.
-pub fn wait_connected(client: &mut Client, timeout: Duration) -> Result<()> {
+pub fn wait_connected(client: &mut Client, timeout: Duration) -> Result<(), LiveError> {
     let until = Instant::now() + timeout;
     while Instant::now() < until {
         match client.try_event() {
             Some(ClientEvent::Connected(_)) => return Ok(()),
-            Some(ClientEvent::ServerError(e)) => anyhow::bail!("the server refused us: {}: {}", e.code, e.message),
+            Some(ClientEvent::ServerError(e)) => {
+                return Err(LiveError::Refused { code: e.code, message: e.message });
+            }
             Some(_) => {}
             None => std::thread::sleep(Duration::from_millis(5)),
         }
     }
-    anyhow::bail!("no connection to the robot within {:.0} s", timeout.as_secs_f64())
+    Err(LiveError::NoConnection(timeout.as_secs_f64()))
 }
 
 /// Records the robot's answer to a command; returns the state it carried.
@@ -65,11 +154,10 @@ pub fn run_loop(
     pipeline: &mut Pipeline,
     client: &mut Client,
     opts: LoopOptions,
-) -> Result<(SessionLog, Option<RobotState>)> {
+) -> Result<(SessionLog, Option<RobotState>), LiveError> {
     let mut log = SessionLog::default();
-    let mut recorder = opts.record.map(Recorder::create).transpose().context("opening the recording")?;
-    let mut trace =
-        opts.trace.map(|p| Trace::create(p, pipeline.classes())).transpose().context("opening the trace")?;
+    let mut recorder = opts.record.map(Recorder::create).transpose().map_err(LiveError::Record)?;
+    let mut trace = opts.trace.map(|p| Trace::create(p, pipeline.classes())).transpose().map_err(LiveError::Trace)?;
     let mut pilot = opts.pilot;
     let mut state: Option<RobotState> = None;
     let mut pending: Option<u64> = None; // the pilot's last command, until acked
@@ -251,7 +339,7 @@ pub fn run_loop(
                             let class = CLASSES.iter().position(|c| *c == g).unwrap_or(0);
                             actor.perform(class, f as f32 + 2.0);
                         }
-                        None if p.phase == Phase::Done => {
+                        None if p.done() => {
                             done_at.get_or_insert_with(Instant::now);
                         }
                         None => {}

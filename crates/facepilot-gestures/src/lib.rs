@@ -1,0 +1,15 @@
+//! What every part of facepilot agrees on, with no dependencies, so that the model, the data,
+//! the link and the real-time path share one copy.
+//!
+//! Layout, in the order a frame takes: [`classes`] (the gesture classes of DESIGN §2 and the
+//! label swap a horizontal flip implies), [`preprocess`] (a square crop resized to the model's
+//! side, ImageNet normalisation), [`warp`] (the same geometric and photometric change for every
+//! frame of a clip: training's augmentation and inference's extra views).
+
+pub mod classes;
+pub mod preprocess;
+pub mod warp;
+
+pub use classes::{CLASSES, class_id, flipped};
+pub use preprocess::{MEAN, STD, Square, crop_resize, normalise_into};
+pub use warp::Augment;

@@ -1,8 +1,11 @@
 //! The controller side of the link: `hello`, commands with increasing `seq`, heartbeats every
 //! 100 ms, link loss after 3 missed heartbeats, reconnection with back-off, re-sending of
-//! un-acked discrete commands (never of motion set-points), round-trip times.
+//! un-acked discrete commands (never of motion set-points; `STOP` until it is acked, first on
+//! reconnect), round-trip times.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use bytes::BytesMut;
@@ -10,7 +13,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpStream, UdpSocket};
 use tokio::sync::mpsc;
 
-use crate::command::Command;
+use crate::command::{Command, CommandKind};
 use crate::fragment::{Fragmenter, Reassembler};
 use crate::frame::{Frame, encode_line, next_frame, parse_datagram};
 use crate::message::{
@@ -43,6 +46,10 @@ pub struct ClientConfig {
     pub backoff: (Duration, Duration),
     /// Ask the server to push `state` at 10 Hz.
     pub subscribe: bool,
+    /// The heartbeats carry the time of the caller's last [`Client::mark_alive`] (its frame
+    /// loop's liveness), so a stalled loop halts the robot although this task lives on; off,
+    /// they carry their own time (a client with no loop: the keyboard, `send`).
+    pub loop_liveness: bool,
 }
 
 impl ClientConfig {
@@ -60,6 +67,7 @@ impl ClientConfig {
             ack_deadline: Duration::from_secs(2),
             backoff: (Duration::from_millis(50), Duration::from_secs(2)),
             subscribe: false,
+            loop_liveness: false,
         }
     }
 }
@@ -119,6 +127,8 @@ pub struct Client {
     events: mpsc::UnboundedReceiver<ClientEvent>,
     next_seq: u64,
     config: ClientConfig,
+    /// When the caller's loop last ran, µs (with `loop_liveness`).
+    alive_at_us: Arc<AtomicU64>,
 }
 
 /// A command waiting for its ack.
@@ -134,10 +144,18 @@ impl Client {
     pub fn start(config: ClientConfig) -> Self {
         let (tx, rx) = mpsc::unbounded_channel();
         let (etx, events) = mpsc::unbounded_channel();
-        tokio::spawn(run(config.clone(), rx, etx));
+        let alive_at_us = Arc::new(AtomicU64::new(now_us()));
+        let liveness = config.loop_liveness.then(|| Arc::clone(&alive_at_us));
+        tokio::spawn(run(config.clone(), rx, etx, liveness));
         // Seqs start at the clock so a restarted client with the same name is not mistaken
         // for a replay of its previous life.
-        Self { tx, events, next_seq: now_us(), config }
+        Self { tx, events, next_seq: now_us(), config, alive_at_us }
+    }
+
+    /// The caller's loop is alive (call it once per frame): with `loop_liveness`, the
+    /// heartbeats say so, and the robot halts 500 ms after the last call.
+    pub fn mark_alive(&self) {
+        self.alive_at_us.store(now_us(), Ordering::Relaxed);
     }
 
     /// Queues a command; returns its seq. Motion set-points are dropped (with an event)
@@ -273,7 +291,12 @@ impl Link {
     }
 }
 
-async fn run(c: ClientConfig, mut rx: mpsc::UnboundedReceiver<Request>, events: mpsc::UnboundedSender<ClientEvent>) {
+async fn run(
+    c: ClientConfig,
+    mut rx: mpsc::UnboundedReceiver<Request>,
+    events: mpsc::UnboundedSender<ClientEvent>,
+    liveness: Option<Arc<AtomicU64>>,
+) {
     let emit = |e: ClientEvent| {
         let _ = events.send(e);
     };
@@ -291,8 +314,13 @@ async fn run(c: ClientConfig, mut rx: mpsc::UnboundedReceiver<Request>, events: 
                 Err(reason) => {
                     let fatal = ["unauthorized", "protocol_version", "wrong_robot"];
                     if fatal.iter().any(|code| reason.starts_with(code)) {
+                        // Retrying cannot help: whatever waits for the link is given up, and said so.
+                        for (seq, p) in std::mem::take(&mut pending) {
+                            let why = format!("the server refused the link: {reason}");
+                            emit(ClientEvent::Dropped { seq, command: p.msg.command, reason: why });
+                        }
                         emit(ClientEvent::LinkLost(reason));
-                        return; // retrying cannot help
+                        return;
                     }
                     attempt += 1;
                     let delay = (c.backoff.0 * 2u32.saturating_pow(attempt.min(16) - 1)).min(c.backoff.1);
@@ -315,8 +343,10 @@ async fn run(c: ClientConfig, mut rx: mpsc::UnboundedReceiver<Request>, events: 
         if c.subscribe && link.send(&Message::Subscribe(Subscribe {})).await.is_err() {
             continue;
         }
-        // Discrete commands that waited for the link go (again) now.
-        for p in pending.values_mut() {
+        // Commands that waited for the link go (again) now, a STOP first.
+        let mut waiting: Vec<&mut Pending> = pending.values_mut().collect();
+        waiting.sort_by_key(|p| p.msg.command.kind() != CommandKind::Safety);
+        for p in waiting {
             if link.send(&Message::Command(p.msg.clone())).await.is_err() {
                 continue 'outer;
             }
@@ -346,7 +376,15 @@ async fn run(c: ClientConfig, mut rx: mpsc::UnboundedReceiver<Request>, events: 
                     hb_seq += 1;
                     hb_sent.insert(hb_seq, Instant::now());
                     while hb_sent.len() > 16 { hb_sent.pop_first(); }
-                    let m = Message::Heartbeat(Heartbeat { client: c.client.clone(), seq: hb_seq, sent_at_us: now_us() });
+                    let sent_at_us = now_us();
+                    // The loop's liveness, or this task's own.
+                    let alive_at_us = liveness.as_ref().map_or(sent_at_us, |a| a.load(Ordering::Relaxed));
+                    let m = Message::Heartbeat(Heartbeat {
+                        client: c.client.clone(),
+                        seq: hb_seq,
+                        sent_at_us,
+                        alive_at_us: Some(alive_at_us),
+                    });
                     if let Err(e) = link.send(&m).await {
                         break format!("send failed: {e}");
                     }
@@ -386,7 +424,8 @@ async fn run(c: ClientConfig, mut rx: mpsc::UnboundedReceiver<Request>, events: 
         };
         emit(ClientEvent::LinkLost(lost.clone()));
         // Motion set-points in flight are stale by the time the link is back.
-        let stale: Vec<u64> = pending.iter().filter(|(_, p)| !p.msg.command.is_discrete()).map(|(&s, _)| s).collect();
+        let stale: Vec<u64> =
+            pending.iter().filter(|(_, p)| p.msg.command.kind() == CommandKind::Motion).map(|(&s, _)| s).collect();
         for s in stale {
             if let Some(p) = pending.remove(&s) {
                 emit(ClientEvent::Dropped { seq: s, command: p.msg.command, reason: format!("link lost: {lost}") });
@@ -395,9 +434,10 @@ async fn run(c: ClientConfig, mut rx: mpsc::UnboundedReceiver<Request>, events: 
     }
 }
 
-/// While disconnected: discrete commands wait for the link, motion set-points are dropped.
+/// While disconnected: discrete commands and `STOP` wait for the link, motion set-points are
+/// dropped.
 fn queue_offline(pending: &mut BTreeMap<u64, Pending>, m: CommandMsg, emit: &impl Fn(ClientEvent)) {
-    if m.command.is_discrete() {
+    if m.command.kind() != CommandKind::Motion {
         let now = Instant::now();
         pending.insert(m.seq, Pending { msg: m, first_sent: now, last_sent: now, sends: 0 });
     } else {
@@ -416,21 +456,27 @@ async fn resend_due(
         if p.last_sent.elapsed() < c.resend_after {
             continue;
         }
-        if !p.msg.command.is_discrete() {
-            // Never replayed: a late FWD is worse than none.
-            if p.first_sent.elapsed() > c.resend_after * 4 {
-                give_up.push((seq, "no ack for a motion set-point (not re-sent)".to_string()));
+        match p.msg.command.kind() {
+            CommandKind::Motion => {
+                // Never replayed: a late FWD is worse than none.
+                if p.first_sent.elapsed() > c.resend_after * 4 {
+                    give_up.push((seq, "no ack for a motion set-point (not re-sent)".to_string()));
+                }
+                continue;
             }
-        } else if p.sends > c.max_resends {
-            // Out of re-sends: wait for a late ack until the deadline, then give up.
-            if p.first_sent.elapsed() > c.ack_deadline {
-                give_up.push((seq, format!("no ack after {} sends in {} ms", p.sends, c.ack_deadline.as_millis())));
+            CommandKind::Discrete if p.sends > c.max_resends => {
+                // Out of re-sends: wait for a late ack until the deadline, then give up.
+                if p.first_sent.elapsed() > c.ack_deadline {
+                    give_up.push((seq, format!("no ack after {} sends in {} ms", p.sends, c.ack_deadline.as_millis())));
+                }
+                continue;
             }
-        } else {
-            link.send(&Message::Command(p.msg.clone())).await?;
-            p.last_sent = Instant::now();
-            p.sends += 1;
+            // A STOP is never given up on.
+            CommandKind::Discrete | CommandKind::Safety => {}
         }
+        link.send(&Message::Command(p.msg.clone())).await?;
+        p.last_sent = Instant::now();
+        p.sends = p.sends.saturating_add(1);
     }
     for (seq, reason) in give_up {
         if let Some(p) = pending.remove(&seq) {

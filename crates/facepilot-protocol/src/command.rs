@@ -76,11 +76,29 @@ impl Command {
         }
     }
 
-    /// Discrete commands are re-sent when un-acked; motion set-points (`FWD`, `BWD`, `STOP`)
-    /// never are, since a late one would move the robot on stale intent.
-    pub fn is_discrete(self) -> bool {
-        !matches!(self, Command::Forward | Command::Backward | Command::Stop)
+    /// How the link treats it (DESIGN §5).
+    pub fn kind(self) -> CommandKind {
+        match self {
+            Command::Forward | Command::Backward => CommandKind::Motion,
+            Command::Stop => CommandKind::Safety,
+            _ => CommandKind::Discrete,
+        }
     }
+}
+
+/// How the link delivers a command (DESIGN §5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandKind {
+    /// `FWD`, `BWD`: a set-point of the robot's motion. Never replayed late (a late `FWD` is
+    /// worse than none): not re-sent, dropped while the link is down, and refused by the robot
+    /// as stale when a newer command of the same client arrived first.
+    Motion,
+    /// `ARM`, `DIS`, `PCK`, `DRP`, `IS`, `RC`, turns: re-sent up to 3 times until acked, and
+    /// kept while the link is down; applied once, whenever it arrives.
+    Discrete,
+    /// `STOP`: re-sent until acked, however long that takes, queued while the link is down and
+    /// sent first on reconnect; never stale, always applied.
+    Safety,
 }
 
 impl fmt::Display for Command {
@@ -116,5 +134,14 @@ mod tests {
             assert_eq!(c.code().parse::<Command>().unwrap(), c);
         }
         assert!("JUMP".parse::<Command>().is_err());
+    }
+
+    #[test]
+    fn stop_is_a_safety_command_not_a_motion_set_point() {
+        assert_eq!(Command::Stop.kind(), CommandKind::Safety);
+        assert_eq!(Command::Forward.kind(), CommandKind::Motion);
+        assert_eq!(Command::Backward.kind(), CommandKind::Motion);
+        assert_eq!(Command::Disarm.kind(), CommandKind::Discrete);
+        assert_eq!(Command::ALL.iter().filter(|c| c.kind() == CommandKind::Discrete).count(), 8);
     }
 }

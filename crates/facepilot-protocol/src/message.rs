@@ -38,6 +38,10 @@ pub struct Welcome {
     /// Both ends compress large UDP payloads.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub compress: bool,
+    /// Another live connection to this robot already uses this client name: the two share one
+    /// session, so each one's motion commands can be refused as stale after the other's.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub name_in_use: bool,
 }
 
 /// `command {client, robot, seq, command, sent_at_us, gesture?, confidence?}`.
@@ -160,6 +164,11 @@ pub struct Heartbeat {
     pub seq: u64,
     /// Client time.
     pub sent_at_us: u64,
+    /// When the client's control loop last ran (its last processed frame), client time. The
+    /// robot's watchdog counts from it, so a loop that stalls while its socket lives on still
+    /// halts the robot; absent (older clients), the heartbeat itself shows life.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alive_at_us: Option<u64>,
 }
 
 /// `heartbeat_ack {seq, server_time_us}`.

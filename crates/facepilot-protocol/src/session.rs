@@ -2,10 +2,15 @@
 
 use std::collections::{BTreeMap, HashMap};
 
-use crate::command::Command;
+use crate::command::{Command, CommandKind};
 
 /// How many recent seqs a session remembers; older ones are rejected as too old.
 pub const WINDOW: u64 = 4096;
+/// How many client sessions a robot keeps; past it, those silent longest go first.
+pub const MAX_SESSIONS: usize = 1024;
+/// A session silent this long may be forgotten (a client re-sends for 2 s at most, a `STOP`
+/// longer, but applying a `STOP` twice is harmless).
+pub const SESSION_TTL_US: u64 = 60_000_000;
 
 /// The verdict on an incoming command.
 #[derive(Debug, Clone, PartialEq)]
@@ -26,6 +31,8 @@ struct Session {
     highest: Option<u64>,
     /// Recent seqs → execution time (None while in flight or rejected).
     seen: BTreeMap<u64, Option<u64>>,
+    /// When it last judged a command, µs.
+    last_us: u64,
 }
 
 /// Sessions by client name; they survive disconnects, so a re-sent command after a
@@ -38,16 +45,23 @@ pub struct Sessions {
 impl Sessions {
     /// Judges `(client, seq)` carrying `command`, and records it if it is to be applied.
     pub fn judge(&mut self, client: &str, seq: u64, command: Command, now_us: u64) -> Verdict {
+        if !self.by_client.contains_key(client) && self.by_client.len() >= MAX_SESSIONS {
+            self.prune(now_us);
+        }
         let s = self.by_client.entry(client.to_string()).or_default();
+        s.last_us = now_us;
         if let Some(&done) = s.seen.get(&seq) {
             return done.map_or(Verdict::InFlight, Verdict::Duplicate);
         }
-        if let Some(h) = s.highest {
-            if seq + WINDOW <= h {
+        // A STOP is never too old nor stale: halting twice is harmless, not halting is not.
+        if let Some(h) = s.highest
+            && command.kind() != CommandKind::Safety
+        {
+            if h.saturating_sub(seq) >= WINDOW {
                 return Verdict::Reject(format!("seq {seq} is too old (newest is {h})"));
             }
             // A motion set-point overtaken by a newer command is stale intent.
-            if seq < h && !command.is_discrete() {
+            if seq < h && command.kind() == CommandKind::Motion {
                 s.seen.insert(seq, Some(now_us));
                 return Verdict::Reject(format!("stale motion set-point: seq {seq} arrived after seq {h}"));
             }
@@ -59,6 +73,42 @@ impl Sessions {
             s.seen.pop_first();
         }
         Verdict::Apply
+    }
+
+    /// Forgets sessions silent for [`SESSION_TTL_US`], then, while still full, the one silent
+    /// longest.
+    fn prune(&mut self, now_us: u64) {
+        self.by_client.retain(|_, s| now_us.saturating_sub(s.last_us) < SESSION_TTL_US);
+        while self.by_client.len() >= MAX_SESSIONS {
+            let Some(oldest) = self.by_client.iter().min_by_key(|(_, s)| s.last_us).map(|(k, _)| k.clone()) else {
+                break;
+            };
+            self.by_client.remove(&oldest);
+        }
+    }
+
+    /// How many client sessions are kept.
+    pub fn len(&self) -> usize {
+        self.by_client.len()
+    }
+
+    /// Whether none is.
+    pub fn is_empty(&self) -> bool {
+        self.by_client.is_empty()
+    }
+
+    /// What is known of `(client, seq)` without judging it: `Some(Some(t))` applied at `t`,
+    /// `Some(None)` still executing, `None` new (or forgotten).
+    pub fn seen(&self, client: &str, seq: u64) -> Option<Option<u64>> {
+        self.by_client.get(client)?.seen.get(&seq).copied()
+    }
+
+    /// Forgets `(client, seq)`, judged but never run (the queue to the robot was full), so that
+    /// a re-send is judged anew.
+    pub fn forget(&mut self, client: &str, seq: u64) {
+        if let Some(s) = self.by_client.get_mut(client) {
+            s.seen.remove(&seq);
+        }
     }
 
     /// Records when an applied command took effect (or was judged), for later duplicate acks.
@@ -92,5 +142,41 @@ mod tests {
         let mut s = Sessions::default();
         assert_eq!(s.judge("c", 10_000, Command::Arm, 0), Verdict::Apply);
         assert!(matches!(s.judge("c", 1, Command::Arm, 0), Verdict::Reject(_)));
+    }
+
+    #[test]
+    fn a_stop_overtaken_by_a_newer_command_is_still_applied_once() {
+        let mut s = Sessions::default();
+        assert_eq!(s.judge("c", 10, Command::TurnLeft, 0), Verdict::Apply);
+        // Late (seq 9 < 10) and even far too old: a STOP applies all the same.
+        assert_eq!(s.judge("c", 9, Command::Stop, 0), Verdict::Apply);
+        assert_eq!(s.judge("c", 9, Command::Stop, 0), Verdict::InFlight);
+        s.executed("c", 9, 5);
+        assert_eq!(s.judge("c", 9, Command::Stop, 0), Verdict::Duplicate(5));
+        assert_eq!(s.judge("c", 20_000, Command::Arm, 0), Verdict::Apply);
+        assert_eq!(s.judge("c", 3, Command::Stop, 0), Verdict::Apply);
+        // A late FWD stays stale.
+        assert!(matches!(s.judge("c", 19_999, Command::Forward, 0), Verdict::Reject(_)));
+    }
+
+    #[test]
+    fn the_table_of_sessions_stays_bounded() {
+        let mut s = Sessions::default();
+        for i in 0..(MAX_SESSIONS as u64 * 3) {
+            assert_eq!(s.judge(&format!("c{i}"), 1, Command::Arm, i), Verdict::Apply);
+            assert!(s.len() <= MAX_SESSIONS);
+        }
+        // The newest are kept.
+        let last = format!("c{}", MAX_SESSIONS as u64 * 3 - 1);
+        assert_eq!(s.judge(&last, 1, Command::Arm, 0), Verdict::InFlight);
+    }
+
+    #[test]
+    fn seqs_near_the_top_of_u64_neither_panic_nor_wrap() {
+        let mut s = Sessions::default();
+        assert_eq!(s.judge("c", u64::MAX - 1, Command::Arm, 0), Verdict::Apply);
+        assert_eq!(s.judge("c", u64::MAX, Command::Arm, 0), Verdict::Apply);
+        assert!(matches!(s.judge("c", u64::MAX - 2, Command::Forward, 0), Verdict::Reject(_)));
+        assert_eq!(s.judge("c", u64::MAX - 3, Command::Pick, 0), Verdict::Apply);
     }
 }

@@ -119,7 +119,13 @@ async fn run(
         tokio::select! {
             req = requests.recv() => match req {
                 None => return,
-                Some(BackendRequest::Alive { .. }) => last_alive = tokio::time::Instant::now(),
+                Some(BackendRequest::Alive { idle, .. }) => {
+                    // The client's loop last ran `idle` ago: the watchdog counts from then.
+                    let at = tokio::time::Instant::now().checked_sub(idle).unwrap_or(last_alive);
+                    last_alive = last_alive.max(at);
+                }
+                // Refused by the server already (too late): it must never run.
+                Some(BackendRequest::Execute { claim, .. }) if !claim.take() => {}
                 Some(BackendRequest::Execute { command, reply, .. }) => {
                     last_alive = tokio::time::Instant::now();
                     seq = seq.wrapping_add(1);

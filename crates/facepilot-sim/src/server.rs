@@ -83,7 +83,9 @@ async fn run(
             _ = stop.recv() => return world,
             req = rx.recv() => match req {
                 None => return world,
-                Some(BackendRequest::Alive { robot }) => world.alive(robot),
+                Some(BackendRequest::Alive { robot, idle }) => world.alive_since(robot, idle),
+                // Refused by the server already (too late): it must never run.
+                Some(BackendRequest::Execute { claim, .. }) if !claim.take() => {}
                 Some(BackendRequest::Execute { robot, command, sent_at_us, reply, .. }) => {
                     let result = world.execute(robot, command);
                     let t_us = now_us();

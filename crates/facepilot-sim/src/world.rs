@@ -184,9 +184,19 @@ impl World {
 
     /// A client showed life for robot `i`: resets its watchdog.
     pub fn alive(&mut self, i: usize) {
-        let now = self.steps;
-        if let Some(r) = self.robots.get_mut(i) {
-            r.last_alive_step = now;
+        self.alive_since(i, std::time::Duration::ZERO);
+    }
+
+    /// A client showed life for robot `i`, its control loop last running `idle` ago: the
+    /// watchdog counts from then, so a loop that stalled halts the robot 500 ms after its last
+    /// frame however many heartbeats its socket still sends.
+    pub fn alive_since(&mut self, i: usize, idle: std::time::Duration) {
+        let idle_steps = (idle.as_secs_f64() * STEP_HZ).floor() as u64;
+        let at = self.steps.saturating_sub(idle_steps);
+        if let Some(r) = self.robots.get_mut(i)
+            && at > r.last_alive_step
+        {
+            r.last_alive_step = at;
             r.watchdog_tripped = false;
         }
     }

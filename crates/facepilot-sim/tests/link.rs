@@ -159,22 +159,26 @@ async fn replays_and_reordering_apply_each_command_once() {
     raw.hello("replayer", "r0").await;
     raw.command("replayer", 1, "ARM").await;
     assert_eq!(raw.line().await.unwrap()["status"], "executed");
-    // The same (client, seq) 10,000 times.
+    // The same (client, seq) 10,000 times: applied once; every copy answered, as a duplicate
+    // or, past the connection's bounded queue, as overloaded.
     let line = format!(
         "{{\"type\":\"command\",\"client\":\"replayer\",\"robot\":\"r0\",\"seq\":2,\"command\":\"RC\",\"sent_at_us\":{}}}\n",
         facepilot_protocol::now_us()
     );
     let burst: Vec<u8> = line.repeat(10_000).into_bytes();
     raw.send(&burst).await;
-    let (mut executed, mut duplicate) = (0, 0);
+    let (mut executed, mut duplicate, mut overloaded) = (0, 0, 0);
     for _ in 0..10_000 {
-        match raw.line().await.unwrap()["status"].as_str().unwrap() {
-            "executed" => executed += 1,
-            "duplicate" => duplicate += 1,
-            other => panic!("unexpected status {other}"),
+        let m = raw.line().await.unwrap();
+        match (m["status"].as_str(), m["code"].as_str()) {
+            (Some("executed"), _) => executed += 1,
+            (Some("duplicate"), _) => duplicate += 1,
+            (None, Some("overloaded")) => overloaded += 1,
+            _ => panic!("unexpected {m}"),
         }
     }
-    assert_eq!((executed, duplicate), (1, 9_999));
+    assert_eq!(executed, 1, "{duplicate} duplicates, {overloaded} overloaded");
+    assert!(duplicate >= 64, "{duplicate} duplicates, {overloaded} overloaded");
     // Out of order: 5, 3, 4, then 3 and 5 again: three camera steps in all.
     let mut last = serde_json::Value::Null;
     for seq in [5, 3, 4, 3, 5] {
@@ -273,16 +277,19 @@ async fn a_token_is_required_when_set_and_for_any_non_loopback_bind() {
     let e = start(World::new(Arena::standard(), &names), cfg).await.err().expect("refused without a token");
     assert!(e.to_string().contains("needs a token"), "{e}");
 
-    let s = sim(1, |c| c.token = Some("s3cret".into())).await;
+    let s = sim(1, |c| c.token = Some("a-long-random-token".into())).await;
     let mut raw = Raw::connect(&addr(&s, 0)).await;
     raw.send(b"{\"type\":\"hello\",\"client\":\"x\",\"robot\":\"r0\",\"protocol\":1}\n").await;
     assert_eq!(raw.line().await.unwrap()["code"], "unauthorized");
     assert!(raw.line().await.is_none(), "closed after a missing token");
     let mut raw = Raw::connect(&addr(&s, 0)).await;
-    raw.send(b"{\"type\":\"hello\",\"client\":\"x\",\"robot\":\"r0\",\"protocol\":1,\"token\":\"wrong\"}\n").await;
+    raw.send(
+        b"{\"type\":\"hello\",\"client\":\"x\",\"robot\":\"r0\",\"protocol\":1,\"token\":\"wrong-but-long-enough\"}\n",
+    )
+    .await;
     assert_eq!(raw.line().await.unwrap()["code"], "unauthorized");
     let mut cfg = ClientConfig::new(addr(&s, 0), "ok", "r0");
-    cfg.token = Some("s3cret".into());
+    cfg.token = Some("a-long-random-token".into());
     let mut c = Client::start(cfg);
     assert!(matches!(c.next_event().await, Some(ClientEvent::Connected(_))));
     s.shutdown().await;
@@ -300,11 +307,18 @@ async fn several_robots_over_udp_with_fragmented_replies() {
     assert_eq!(ack.status, AckStatus::Executed);
     assert_eq!(ack.state.robot, "r2");
     assert!(rtt > 0);
-    // `robots` from a raw UDP socket: the map of three robots fits in one datagram.
+    // `robots` from a raw UDP socket, after its hello (before it, a stranger gets only a short
+    // error): the map of three robots fits in one datagram.
     let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     sock.connect(("127.0.0.1", s.server.ports[0].tcp)).await.unwrap();
-    sock.send(Message::Robots(Robots::default()).to_json().as_bytes()).await.unwrap();
     let mut buf = vec![0u8; 2048];
+    sock.send(Message::Robots(Robots::default()).to_json().as_bytes()).await.unwrap();
+    let n = tokio::time::timeout(Duration::from_secs(2), sock.recv(&mut buf)).await.unwrap().unwrap();
+    assert!(String::from_utf8_lossy(&buf[..n]).contains("no_hello"));
+    sock.send(b"{\"type\":\"hello\",\"client\":\"raw\",\"robot\":\"r0\",\"protocol\":1}").await.unwrap();
+    let n = tokio::time::timeout(Duration::from_secs(2), sock.recv(&mut buf)).await.unwrap().unwrap();
+    assert!(String::from_utf8_lossy(&buf[..n]).contains("welcome"));
+    sock.send(Message::Robots(Robots::default()).to_json().as_bytes()).await.unwrap();
     let n = tokio::time::timeout(Duration::from_secs(2), sock.recv(&mut buf)).await.unwrap().unwrap();
     match facepilot_protocol::frame::parse_datagram(&buf[..n]).unwrap() {
         Message::Robots(Robots { robots: Some(r) }) => assert_eq!(r.len(), 3),

@@ -126,6 +126,7 @@ pub fn draw(
     if *layout == Layout::Gui {
         egui::CentralPanel::default().show(&mut root, |ui| {
             header(ui, &state);
+            stop_button(ui, &monitor.0);
             ui.separator();
             ui.columns(2, |cols| {
                 live_view(&mut cols[0], &state, tex, 400.0);
@@ -138,6 +139,7 @@ pub fn draw(
     } else {
         egui::Panel::right("recognizer").exact_size(SIDE_PANEL_WIDTH).resizable(false).show(&mut root, |ui| {
             header(ui, &state);
+            stop_button(ui, &monitor.0);
             ui.separator();
             ui.horizontal_top(|ui| {
                 live_view(ui, &state, tex, 200.0);
@@ -166,6 +168,15 @@ fn header(ui: &mut egui::Ui, s: &MonitorState) {
     });
     if let Some(done) = &s.finished {
         ui.label(egui::RichText::new(done).color(AMBER));
+    }
+}
+
+/// The emergency stop: `STOP` on the loop's next frame, whatever the face does.
+fn stop_button(ui: &mut egui::Ui, monitor: &facepilot_vision::Monitor) {
+    let text = egui::RichText::new("STOP").strong().size(18.0).color(egui::Color32::WHITE);
+    let button = egui::Button::new(text).fill(RED).min_size(egui::vec2(120.0, 30.0));
+    if ui.add(button).on_hover_text("halt the robot now (space bar in the terminal)").clicked() {
+        monitor.stop_button().press();
     }
 }
 

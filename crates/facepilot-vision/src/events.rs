@@ -36,6 +36,12 @@ pub enum Event {
         /// Capture time, µs.
         captured_at_us: u64,
     },
+    /// The user pressed the emergency stop (space bar, STOP button, Ctrl-C): `STOP`, whatever
+    /// the face does. The real-time loop adds it; the engine never does.
+    EmergencyStop {
+        /// Capture time of the frame it was noticed on, µs.
+        captured_at_us: u64,
+    },
 }
 
 /// The event stage for one profile.

@@ -6,7 +6,8 @@
 //! resting face), [`events`] (thresholds, voting, tap/hold, cool-down, face-lost),
 //! [`pipeline`] (one frame through all of it), [`live`] (the real-time loop: pipeline →
 //! commands over the link, acks back, the session's log), [`monitor`] (the live state a
-//! window shows), [`trace`] (per-frame probabilities as CSV, for tuning a profile).
+//! window shows), [`stop_button`] (the emergency stop that does not depend on the face),
+//! [`trace`] (per-frame probabilities as CSV, for tuning a profile).
 
 pub mod calibrate;
 pub mod camera;
@@ -16,6 +17,7 @@ pub mod live;
 pub mod monitor;
 pub mod pipeline;
 pub mod source;
+pub mod stop_button;
 pub mod stream;
 pub mod trace;
 
@@ -24,3 +26,4 @@ pub use live::{LiveError, LoopOptions, SessionLog, Steer, run_loop, wait_connect
 pub use monitor::Monitor;
 pub use pipeline::{FaceMode, FrameOutput, Pipeline};
 pub use source::{Frame, FrameSource, Pace, SourceError, SourceOptions};
+pub use stop_button::StopButton;

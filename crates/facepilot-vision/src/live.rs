@@ -9,12 +9,13 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use facepilot_gestures::CLASSES;
-use facepilot_protocol::message::RobotState;
+use facepilot_protocol::message::{RobotState, Welcome};
 use facepilot_protocol::{AckStatus, Client, ClientEvent, Command, now_us};
 
 use crate::calibrate::{Adjustment, calibration_text};
 use crate::monitor::{CommandStatus, LiveFrame, LogEntry};
 use crate::source::{Recorder, SourceError};
+use crate::stop_button::StopButton;
 use crate::trace::Trace;
 use crate::{Event, FrameSource, Monitor, Pipeline};
 
@@ -119,18 +120,21 @@ pub struct LoopOptions<'a> {
     pub pilot: Option<Box<dyn Steer>>,
     /// Publish the live state here, for a window (which may also ask the loop to stop).
     pub monitor: Option<Monitor>,
+    /// The emergency stop: when pressed, `STOP` goes out on the next frame (and with
+    /// [`StopButton::quit`], the session then ends).
+    pub stop_button: Option<StopButton>,
 }
 
 fn line(t0: Instant, text: &str) {
     eprintln!("[{:>6.2} s] {text}", t0.elapsed().as_secs_f64());
 }
 
-/// Waits up to `timeout` for the link to come up.
-pub fn wait_connected(client: &mut Client, timeout: Duration) -> Result<(), LiveError> {
+/// Waits up to `timeout` for the link to come up; the server's welcome.
+pub fn wait_connected(client: &mut Client, timeout: Duration) -> Result<Welcome, LiveError> {
     let until = Instant::now() + timeout;
     while Instant::now() < until {
         match client.try_event() {
-            Some(ClientEvent::Connected(_)) => return Ok(()),
+            Some(ClientEvent::Connected(w)) => return Ok(w),
             Some(ClientEvent::ServerError(e)) => {
                 return Err(LiveError::Refused { code: e.code, message: e.message });
             }
@@ -176,6 +180,8 @@ pub fn run_loop(
             break;
         }
         let Some(frame) = source.next_frame()? else { break };
+        // The robot halts 500 ms after the last frame this loop handled, heartbeats or not.
+        client.mark_alive();
         let first = *first_capture_us.get_or_insert(frame.captured_at_us);
         if opts.duration_s.is_some_and(|d| frame.captured_at_us.saturating_sub(first) as f64 >= d * 1e6) {
             break;
@@ -209,8 +215,16 @@ pub fn run_loop(
             }
             s.probabilities = out.probabilities.clone();
         }
-        for ev in &out.events {
+        // The emergency stop goes first, whatever the face says.
+        let pressed = opts.stop_button.as_ref().is_some_and(StopButton::take);
+        let estop = pressed.then_some(Event::EmergencyStop { captured_at_us: frame.captured_at_us });
+        let mut why_stop = "FACE LOST";
+        for ev in estop.iter().chain(&out.events) {
             let (gesture, command, prob) = match ev {
+                Event::EmergencyStop { .. } => {
+                    why_stop = "EMERGENCY STOP";
+                    (None, Command::Stop, 1.0)
+                }
                 Event::Gesture { gesture, command: Some(c), probability, .. } => {
                     (Some(gesture.clone()), *c, *probability)
                 }
@@ -221,6 +235,7 @@ pub fn run_loop(
                     continue;
                 }
                 Event::FaceLost { .. } => {
+                    why_stop = "FACE LOST";
                     log.face_lost += 1;
                     (None, Command::Stop, 1.0)
                 }
@@ -236,7 +251,7 @@ pub fn run_loop(
             if opts.print {
                 match &gesture {
                     Some(g) => line(t0, &format!("{g} (p {prob:.2}) → {command}  seq {seq}")),
-                    None => line(t0, &format!("FACE LOST → {command}  seq {seq}")),
+                    None => line(t0, &format!("{why_stop} → {command}  seq {seq}")),
                 }
             }
             pending = Some(seq);
@@ -261,6 +276,9 @@ pub fn run_loop(
             });
         }
         pipeline.frame_done();
+        if opts.stop_button.as_ref().is_some_and(StopButton::quitting) {
+            break; // Ctrl-C: the STOP is out; the last acks are awaited below
+        }
         while let Some(ev) = client.try_event() {
             match ev {
                 ClientEvent::Ack { ack, command, round_trip_us, .. } => {

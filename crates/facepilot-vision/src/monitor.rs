@@ -7,6 +7,7 @@ use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use crate::face::FaceBox;
+use crate::stop_button::StopButton;
 
 /// How many command log entries are kept.
 pub const LOG_LINES: usize = 200;
@@ -137,11 +138,13 @@ fn push_recent(q: &mut VecDeque<u64>, v: u64) {
     q.push_back(v);
 }
 
-/// A shared [`MonitorState`], plus a stop request from the window back to the loop.
+/// A shared [`MonitorState`], plus a stop request from the window back to the loop and the
+/// window's emergency STOP button.
 #[derive(Debug, Clone, Default)]
 pub struct Monitor {
     state: Arc<Mutex<MonitorState>>,
     stop: Arc<std::sync::atomic::AtomicBool>,
+    stop_button: StopButton,
 }
 
 impl Monitor {
@@ -171,6 +174,11 @@ impl Monitor {
     /// Whether the window asked the loop to end.
     pub fn stop_requested(&self) -> bool {
         self.stop.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// The window's STOP button (give the loop the same one).
+    pub fn stop_button(&self) -> StopButton {
+        self.stop_button.clone()
     }
 }
 

@@ -50,6 +50,7 @@ impl Trace {
                 Event::Gesture { gesture, .. } => gesture.clone(),
                 Event::FaceLost { .. } => "FACE_LOST".into(),
                 Event::FaceBack { .. } => "FACE_BACK".into(),
+                Event::EmergencyStop { .. } => "EMERGENCY_STOP".into(),
             })
             .collect();
         let row =

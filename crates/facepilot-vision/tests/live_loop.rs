@@ -36,7 +36,15 @@ fn session(script: &str, seconds: f32, pilot: Option<Box<dyn Steer>>) -> (Sessio
     cc.subscribe = true;
     let mut client = Client::start(cc);
     wait_connected(&mut client, Duration::from_secs(5)).unwrap();
-    let opts = LoopOptions { duration_s: None, print: false, record: None, trace: None, pilot, monitor: None };
+    let opts = LoopOptions {
+        duration_s: None,
+        print: false,
+        record: None,
+        trace: None,
+        pilot,
+        monitor: None,
+        stop_button: None,
+    };
     let out = run_loop(&mut source, &mut pipeline, &mut client, opts).unwrap();
     client.shutdown();
     let _ = rt.block_on(sim.shutdown());

@@ -11,7 +11,7 @@ use crossterm::event::{Event, EventStream, KeyCode, KeyEvent, KeyEventKind, KeyM
 use crossterm::{cursor, execute, terminal};
 use facepilot_protocol::bindings::Profile;
 use facepilot_protocol::{AckStatus, Client, ClientEvent, Command};
-use facepilot_vision::{FaceMode, Monitor, Pace, Pipeline, SourceOptions};
+use facepilot_vision::{FaceMode, Monitor, Pace, Pipeline, SourceOptions, StopButton};
 
 use super::window::WindowArgs;
 use super::{Link, runtime};
@@ -109,7 +109,7 @@ pub fn run(a: ControlArgs) -> Result<()> {
         crossterm::tty::IsTty::is_tty(&std::io::stdin()),
         "--keyboard needs an interactive terminal (stdin is not a TTY); use `facepilot send` from scripts"
     );
-    let config = a.link.config(&a.connect);
+    let config = a.link.config(&a.connect)?;
     runtime()?.block_on(async move {
         terminal::enable_raw_mode().context("switching the terminal to raw mode")?;
         let result = drive(Client::start(config), &a.connect).await;
@@ -221,13 +221,25 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
     }
     let rt = runtime()?;
     let _guard = rt.enter();
-    let mut client = Client::start(a.link.config(&a.connect));
-    facepilot_vision::wait_connected(&mut client, Duration::from_secs(5))?;
+    let mut cc = a.link.config(&a.connect)?;
+    cc.loop_liveness = true; // a stalled loop halts the robot, however alive the socket
+    let name = cc.client.clone();
+    let mut client = Client::start(cc);
+    if facepilot_vision::wait_connected(&mut client, Duration::from_secs(5))?.name_in_use {
+        eprintln!(
+            "warning: another controller is connected to this robot as `{name}`: you share one session, \
+             and each of you may see the other's motion commands refuse yours as stale (give --client a name of your own)"
+        );
+    }
     let monitor = gui.map(|ready| {
         let m = Monitor::new(&source.describe(), pipeline.classes(), pipeline.thresholds());
         ready.send(m.clone());
         m
     });
+    // The emergency stop: the space bar, the window's STOP button, Ctrl-C.
+    let button = monitor.as_ref().map_or_else(StopButton::default, Monitor::stop_button);
+    let _keys = super::stop_keys::StopKeys::start(button.clone(), rt.handle());
+    eprintln!("space bar: STOP; Ctrl-C: STOP and quit");
     let lo = facepilot_vision::LoopOptions {
         duration_s: a.duration,
         print: true,
@@ -235,6 +247,7 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
         trace: a.trace.as_deref(),
         pilot: None,
         monitor: monitor.clone(),
+        stop_button: Some(button),
     };
     let (log, _) = facepilot_vision::run_loop(source.as_mut(), &mut pipeline, &mut client, lo)?;
     client.shutdown();

@@ -170,6 +170,7 @@ fn drive(
         record: a.record.as_deref(),
         trace: a.trace.as_deref(),
         pilot,
+        stop_button: monitor.as_ref().map(Monitor::stop_button),
         monitor: monitor.clone(),
     };
     let (log, _) = run_loop(&mut source, &mut pipeline, &mut client, opts)?;

@@ -11,6 +11,7 @@ pub mod predict;
 pub mod robot;
 pub mod send;
 pub mod sim;
+pub mod stop_keys;
 pub mod train;
 pub mod window;
 
@@ -52,12 +53,12 @@ pub struct Link {
     /// The robot's name on the server.
     #[arg(long, default_value = "r0")]
     pub robot: String,
-    /// This client's name (sessions and duplicate detection are keyed by it).
-    #[arg(long, default_value = "facepilot")]
-    pub client: String,
-    /// The server's token, when it needs one.
-    #[arg(long, env = "FACEPILOT_TOKEN")]
-    pub token: Option<String>,
+    /// This client's name (sessions and duplicate detection are keyed by it); default: one of
+    /// its own, `facepilot-<host>-<pid>`, so that two controllers never share a session.
+    #[arg(long)]
+    pub client: Option<String>,
+    #[command(flatten)]
+    pub token: Token,
     /// Speak UDP instead of TCP.
     #[arg(long)]
     pub udp: bool,
@@ -65,12 +66,51 @@ pub struct Link {
 
 impl Link {
     /// A client config for `addr`.
-    pub fn config(&self, addr: &str) -> facepilot_protocol::ClientConfig {
-        let mut c = facepilot_protocol::ClientConfig::new(addr, self.client.clone(), self.robot.clone());
-        c.token = self.token.clone();
+    pub fn config(&self, addr: &str) -> anyhow::Result<facepilot_protocol::ClientConfig> {
+        let name = self.client.clone().unwrap_or_else(default_client_name);
+        let mut c = facepilot_protocol::ClientConfig::new(addr, name, self.robot.clone());
+        c.token = self.token.value()?;
         c.udp = self.udp;
-        c
+        Ok(c)
     }
+}
+
+/// The link's shared secret, for servers and clients alike. Best from the environment or a
+/// file: a command line is visible to every user of the machine (`ps`).
+#[derive(Args, Debug, Clone)]
+pub struct Token {
+    /// The token (a server needs one to bind anything but loopback; at least 16 characters).
+    #[arg(long, env = "FACEPILOT_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// Read the token from this file (its first line), instead of --token / FACEPILOT_TOKEN.
+    #[arg(long, value_name = "FILE")]
+    token_file: Option<std::path::PathBuf>,
+}
+
+impl Token {
+    /// The token, if one was given.
+    pub fn value(&self) -> anyhow::Result<Option<String>> {
+        use anyhow::Context;
+        if let Some(path) = &self.token_file {
+            let text =
+                std::fs::read_to_string(path).with_context(|| format!("reading the token from {}", path.display()))?;
+            let token = text.lines().next().unwrap_or("").trim().to_string();
+            anyhow::ensure!(!token.is_empty(), "{}: no token on its first line", path.display());
+            return Ok(Some(token));
+        }
+        Ok(self.token.clone().filter(|t| !t.is_empty()))
+    }
+}
+
+/// A client name no other process uses: `facepilot-<host>-<pid>`.
+pub fn default_client_name() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "host".into());
+    format!("facepilot-{host}-{}", std::process::id())
 }
 
 /// A multi-threaded tokio runtime for the network subcommands.

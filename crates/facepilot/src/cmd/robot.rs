@@ -23,12 +23,11 @@ pub struct RobotArgs {
     /// TCP port (0 lets the OS choose).
     #[arg(long, default_value_t = 7700)]
     port: u16,
-    /// Address to bind; anything but loopback needs --token.
+    /// Address to bind; anything but loopback needs a token (FACEPILOT_TOKEN or --token-file).
     #[arg(long, default_value = "127.0.0.1")]
     bind: IpAddr,
-    /// Token clients must send in hello.
-    #[arg(long, env = "FACEPILOT_TOKEN")]
-    token: Option<String>,
+    #[command(flatten)]
+    token: super::Token,
     #[command(flatten)]
     common: Common,
 }
@@ -38,7 +37,7 @@ pub fn run(a: RobotArgs) -> Result<()> {
     let mut config = ServerConfig::new(vec![a.name.clone()]);
     config.port = a.port;
     config.bind = a.bind;
-    config.token = a.token.clone();
+    config.token = a.token.value()?;
     runtime()?.block_on(async move {
         let bridge = facepilot_robot::start(&a.serial, a.baud, config).await.context("starting the serial bridge")?;
         println!("{}", bridge.server.ports_json());

@@ -27,7 +27,7 @@ pub struct SendArgs {
 pub fn run(a: SendArgs) -> Result<()> {
     let commands: Vec<Command> =
         a.commands.iter().map(|c| c.parse::<Command>()).collect::<Result<_, _>>().map_err(anyhow::Error::new)?;
-    let mut config = a.link.config(&a.addr);
+    let mut config = a.link.config(&a.addr)?;
     config.backoff.1 = Duration::from_millis(200);
     runtime()?.block_on(async move {
         let mut client = facepilot_protocol::Client::start(config);

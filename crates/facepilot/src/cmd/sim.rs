@@ -22,12 +22,11 @@ pub struct SimArgs {
     /// Also serve UDP on the same port numbers.
     #[arg(long)]
     udp: bool,
-    /// Address to bind; anything but loopback needs --token.
+    /// Address to bind; anything but loopback needs a token (FACEPILOT_TOKEN or --token-file).
     #[arg(long, default_value = "127.0.0.1")]
     bind: IpAddr,
-    /// Token clients must send in hello.
-    #[arg(long, env = "FACEPILOT_TOKEN")]
-    token: Option<String>,
+    #[command(flatten)]
+    token: super::Token,
     /// Course: gates (two gates and a pick-and-place), or none.
     #[arg(long, default_value = "gates")]
     course: String,
@@ -67,7 +66,7 @@ pub fn run(a: SimArgs) -> Result<()> {
     config.bind = a.bind;
     config.port = a.port;
     config.udp = a.udp;
-    config.token = a.token.clone();
+    config.token = a.token.value()?;
     if a.view && super::window::available() {
         return run_with_view(a, arena, names, config);
     }

@@ -16,3 +16,26 @@ pub fn random(rng: &mut Rng) -> Augment {
         rotation: rng.range(-0.08, 0.08),
     }
 }
+
+/// A random augmentation of a clip labelled `label` (an index into `classes`) applied to its
+/// `frames`; the label it then has. A flip swaps the label by name within `classes`, and is
+/// left out when the mirrored class is not among them.
+pub fn apply_random<S: AsRef<str>>(
+    rng: &mut Rng,
+    frames: &mut [f32],
+    size: usize,
+    classes: &[S],
+    label: usize,
+) -> usize {
+    let mut a = random(rng);
+    let label = match (a.flip, facepilot_gestures::mirrored(classes, label)) {
+        (true, Some(m)) => m,
+        (true, None) => {
+            a.flip = false;
+            label
+        }
+        (false, _) => label,
+    };
+    a.apply(frames, size);
+    label
+}

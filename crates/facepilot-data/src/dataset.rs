@@ -160,7 +160,7 @@ pub fn load(root: &Path, classes: Option<&[String]>, min_frames: usize) -> Resul
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.is_dir())
             .collect();
-        clip_dirs.sort();
+        clip_dirs.sort_by(|a, b| crate::natural::natural_path_cmp(a, b));
         for cd in clip_dirs {
             let mut frames: Vec<PathBuf> = match std::fs::read_dir(&cd) {
                 Ok(rd) => rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| is_frame(p)).collect(),
@@ -169,7 +169,7 @@ pub fn load(root: &Path, classes: Option<&[String]>, min_frames: usize) -> Resul
                     continue;
                 }
             };
-            frames.sort();
+            frames.sort_by(|a, b| crate::natural::natural_path_cmp(a, b));
             if frames.is_empty() {
                 skipped.push((cd, "no frames".into()));
                 continue;

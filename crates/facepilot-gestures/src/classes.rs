@@ -20,14 +20,18 @@ pub fn class_id(name: &str) -> Option<usize> {
     CLASSES.iter().position(|c| *c == name)
 }
 
-/// The label of a horizontally flipped clip: `blink_left` ⇄ `blink_right`, others unchanged.
-/// (A wink flips side too, but `wink` has no side in the label set.)
-pub fn flipped(class: usize) -> usize {
-    match CLASSES.get(class) {
-        Some(&"blink_left") => 5,
-        Some(&"blink_right") => 4,
-        _ => class,
-    }
+/// The class a horizontally flipped clip of class `names[label]` shows, as an index into the
+/// same list `names` (a data set's or a model's classes, not necessarily all 11):
+/// `blink_left` ⇄ `blink_right`, every other class itself; `None` when the mirrored class is not
+/// in the list (a lone blink: such a clip must not be flipped). A wink flips side too, but
+/// `wink` has no side in the label set.
+pub fn mirrored<S: AsRef<str>>(names: &[S], label: usize) -> Option<usize> {
+    let partner = match names.get(label)?.as_ref() {
+        "blink_left" => "blink_right",
+        "blink_right" => "blink_left",
+        _ => return Some(label),
+    };
+    names.iter().position(|n| n.as_ref() == partner)
 }
 
 #[cfg(test)]
@@ -36,13 +40,26 @@ mod tests {
 
     #[test]
     fn flip_swaps_only_the_blinks() {
-        assert_eq!(flipped(class_id("blink_left").unwrap()), class_id("blink_right").unwrap());
-        assert_eq!(flipped(class_id("blink_right").unwrap()), class_id("blink_left").unwrap());
+        let m = |i| mirrored(&CLASSES, i).unwrap();
+        assert_eq!(m(class_id("blink_left").unwrap()), class_id("blink_right").unwrap());
+        assert_eq!(m(class_id("blink_right").unwrap()), class_id("blink_left").unwrap());
         for (i, name) in CLASSES.iter().enumerate() {
             if !name.starts_with("blink_") {
-                assert_eq!(flipped(i), i, "{name}");
+                assert_eq!(m(i), i, "{name}");
             }
-            assert_eq!(flipped(flipped(i)), i);
+            assert_eq!(m(m(i)), i);
         }
+    }
+
+    #[test]
+    fn the_swap_is_by_name_in_the_list_given() {
+        // FaceGest's 10 (no neutral): blink_right is at 4, blink_left at 3.
+        let ten = &CLASSES[1..];
+        assert_eq!(mirrored(ten, 4), Some(3));
+        assert_eq!(mirrored(ten, 3), Some(4));
+        assert_eq!(mirrored(ten, 5), Some(5), "mouth_open stays itself");
+        // A lone blink has no mirror class in the list; out of range has no class at all.
+        assert_eq!(mirrored(&["neutral", "blink_left"], 1), None);
+        assert_eq!(mirrored(&["neutral"], 3), None);
     }
 }

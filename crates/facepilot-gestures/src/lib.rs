@@ -10,6 +10,6 @@ pub mod classes;
 pub mod preprocess;
 pub mod warp;
 
-pub use classes::{CLASSES, class_id, flipped};
+pub use classes::{CLASSES, class_id, mirrored};
 pub use preprocess::{MEAN, STD, Square, crop_resize, normalise_into};
 pub use warp::Augment;

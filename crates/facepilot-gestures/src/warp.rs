@@ -3,8 +3,6 @@
 //! swaps `blink_left` and `blink_right`. Training draws them at random (`facepilot-data`'s
 //! `augment`); inference's extra views use fixed ones (a zoom, the mirror).
 
-use crate::classes::flipped;
-
 /// One clip's augmentation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Augment {
@@ -28,8 +26,9 @@ impl Augment {
         Self { flip: false, brightness: 0.0, contrast: 1.0, scale: 1.0, shift: (0.0, 0.0), rotation: 0.0 }
     }
 
-    /// Applies it to `frames` (`[T, 3, S, S]`, CHW per frame) and returns the new label.
-    pub fn apply(&self, frames: &mut [f32], size: usize, label: usize) -> usize {
+    /// Applies it to `frames` (`[T, 3, S, S]`, CHW per frame). A flip changes the label too:
+    /// see [`crate::mirrored`].
+    pub fn apply(&self, frames: &mut [f32], size: usize) {
         let plane = size * size;
         let (sn, cs) = self.rotation.sin_cos();
         let c = (size as f32 - 1.0) / 2.0;
@@ -50,32 +49,26 @@ impl Augment {
                 }
             }
         }
-        if self.flip { flipped(label) } else { label }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::classes::class_id;
 
     #[test]
-    fn the_flip_mirrors_pixels_and_swaps_the_blink_labels() {
+    fn the_flip_mirrors_pixels_and_identity_changes_nothing() {
         let size = 4;
         let mut frames: Vec<f32> = (0..3 * size * size).map(|i| i as f32).collect();
         let orig = frames.clone();
-        let a = Augment { flip: true, ..Augment::identity() };
-        let left = class_id("blink_left").unwrap();
-        assert_eq!(a.apply(&mut frames, size, left), class_id("blink_right").unwrap());
+        Augment { flip: true, ..Augment::identity() }.apply(&mut frames, size);
         for y in 0..size {
             for x in 0..size {
                 assert_eq!(frames[y * size + x], orig[y * size + (size - 1 - x)]);
             }
         }
-        let smile = class_id("smile").unwrap();
-        assert_eq!(a.apply(&mut frames, size, smile), smile);
         let mut same = orig.clone();
-        assert_eq!(Augment::identity().apply(&mut same, size, left), left);
+        Augment::identity().apply(&mut same, size);
         assert_eq!(same, orig);
     }
 }

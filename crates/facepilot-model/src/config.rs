@@ -112,13 +112,7 @@ impl GbaConfig {
     /// `blink_right`, every other class itself.
     pub fn mirrored_classes(&self) -> Vec<usize> {
         let names = self.classes();
-        let find = |n: &str| names.iter().position(|c| c == n);
-        let pair = |n: &str| match n {
-            "blink_left" => find("blink_right"),
-            "blink_right" => find("blink_left"),
-            _ => None,
-        };
-        names.iter().enumerate().map(|(i, n)| pair(n).unwrap_or(i)).collect()
+        (0..names.len()).map(|i| facepilot_gestures::mirrored(&names, i).unwrap_or(i)).collect()
     }
 
     /// Checks the values a network can be built from, naming the first bad one.

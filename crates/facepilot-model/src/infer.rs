@@ -85,7 +85,7 @@ impl ExtraView {
     /// Transforms whole planes of `size × size` in place (a `[.., 3, S, S]` clip or frame).
     pub fn apply(&self, values: &mut [f32], size: usize) {
         if self.zoom != 1.0 {
-            Augment { scale: self.zoom, ..Augment::identity() }.apply(values, size, 0);
+            Augment { scale: self.zoom, ..Augment::identity() }.apply(values, size);
         }
         if self.mirror {
             mirror_planes(values, size);

@@ -25,12 +25,13 @@ impl NpyArray {
         if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
             return Err("not a .npy file (bad magic)".into());
         }
-        let (header_len, start) = match bytes[6] {
+        let (header_len, start): (usize, usize) = match bytes[6] {
             1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
             2 | 3 if bytes.len() >= 12 => (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12),
             v => return Err(format!("unsupported .npy version {v}")),
         };
-        let header = bytes.get(start..start + header_len).ok_or("truncated .npy header")?;
+        let header =
+            start.checked_add(header_len).and_then(|end| bytes.get(start..end)).ok_or("truncated .npy header")?;
         let header = std::str::from_utf8(header).map_err(|_| "header is not text")?;
         let descr = field(header, "descr").ok_or("header has no descr")?;
         if !descr.contains("<f4") {
@@ -47,10 +48,14 @@ impl NpyArray {
             .filter(|s| !s.is_empty())
             .map(|s| s.parse::<usize>().map_err(|_| format!("bad dimension '{s}'")))
             .collect::<std::result::Result<_, _>>()?;
-        let n: usize = shape.iter().product();
+        // A shape is input: its product may not fit in memory, nor in a usize.
+        let size = shape
+            .iter()
+            .try_fold(4usize, |acc, &d| acc.checked_mul(d))
+            .ok_or_else(|| format!("shape {shape:?} is too large to hold"))?;
         let data = &bytes[start + header_len..];
-        if data.len() != n * 4 {
-            return Err(format!("shape {shape:?} needs {} bytes of data, the file has {}", n * 4, data.len()));
+        if data.len() != size {
+            return Err(format!("shape {shape:?} needs {size} bytes of data, the file has {}", data.len()));
         }
         let values = data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
         Ok(Self { shape, values })
@@ -93,6 +98,21 @@ mod tests {
     fn round_trip() {
         let a = NpyArray { shape: vec![2, 3], values: (0..6).map(|v| v as f32).collect() };
         assert_eq!(NpyArray::parse(&a.to_bytes()).unwrap(), a);
+    }
+
+    #[test]
+    fn a_shape_whose_size_overflows_is_an_error_not_a_panic() {
+        let header = "{'descr': '<f4', 'fortran_order': False, 'shape': (4294967296, 4294967296, 16), }";
+        let mut b = b"\x93NUMPY\x01\x00".to_vec();
+        b.extend((header.len() as u16).to_le_bytes());
+        b.extend(header.as_bytes());
+        b.extend([0u8; 16]);
+        let e = NpyArray::parse(&b).unwrap_err();
+        assert!(e.contains("too large"), "{e}");
+        // Version 2: a header length past the end.
+        let mut b = b"\x93NUMPY\x02\x00".to_vec();
+        b.extend(u32::MAX.to_le_bytes());
+        assert!(NpyArray::parse(&b).unwrap_err().contains("truncated"));
     }
 
     #[test]

@@ -93,7 +93,7 @@ pub fn pretrain_frames(
                     let mut r = Rng::derive(seed ^ epoch as u64, i as u64, j as u64);
                     let f = pick_frame(set, i, neutral, &mut r);
                     normalise_into(&set.clips[i].frames[f], s, dst);
-                    augment::random(&mut r).apply(dst, s, set.clips[i].label) as i64
+                    augment::apply_random(&mut r, dst, s, &set.classes, set.clips[i].label) as i64
                 })
                 .collect();
             let b = chunk.len();

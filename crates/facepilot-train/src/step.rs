@@ -45,7 +45,7 @@ pub fn fill_batch(
                 None => (sampling.eval_start(clip), clip.label),
             };
             sampling.fill(clip, s, start, dst);
-            let label = if augment { augment::random(&mut rng).apply(dst, s, label) } else { label };
+            let label = if augment { augment::apply_random(&mut rng, dst, s, &set.classes, label) } else { label };
             label as i64
         })
         .collect();

@@ -196,7 +196,7 @@ impl FolderSource {
                 )
             })
             .collect();
-        files.sort();
+        files.sort_by(|a, b| facepilot_data::natural::natural_path_cmp(a, b));
         if files.is_empty() {
             return Err(SourceError::Io { path: dir.to_path_buf(), message: "no PNG or JPEG frames in it".into() });
         }
@@ -291,7 +291,15 @@ pub struct ReplaySource {
     pace: Pace,
     start: Option<Instant>,
     frames: u64,
+    last_t_us: u64,
 }
+
+/// The longest header line a recording may have.
+const MAX_HEADER: usize = 4096;
+/// The most pixels a recorded frame may have (16 M: 4K is 8.3 M).
+const MAX_PIXELS: usize = 16 << 20;
+/// The longest gap between two recorded frames, µs.
+const MAX_GAP_US: u64 = 60_000_000;
 
 impl ReplaySource {
     /// Opens `path`, checking it is a recording.
@@ -306,7 +314,7 @@ impl ReplaySource {
         if first.trim_end() != MAGIC {
             return Err(SourceError::Replay { path: path.to_path_buf(), message: "not a facepilot recording".into() });
         }
-        Ok(Self { input, path: path.to_path_buf(), pace, start: None, frames: 0 })
+        Ok(Self { input, path: path.to_path_buf(), pace, start: None, frames: 0, last_t_us: 0 })
     }
 }
 
@@ -314,16 +322,27 @@ impl FrameSource for ReplaySource {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
         let bad = |m: String| SourceError::Replay { path: self.path.clone(), message: m };
         let mut line = String::new();
-        let n = self.input.read_line(&mut line).map_err(|e| bad(e.to_string()))?;
+        // A header is a short line: a file with none is not read whole into memory.
+        let n = (&mut self.input).take(MAX_HEADER as u64).read_line(&mut line).map_err(|e| bad(e.to_string()))?;
         if n == 0 {
             return Ok(None);
         }
+        if !line.ends_with('\n') && n >= MAX_HEADER {
+            return Err(bad(format!("frame {}: header longer than {MAX_HEADER} bytes", self.frames)));
+        }
         let h: RecordedFrame = serde_json::from_str(line.trim_end())
             .map_err(|e| bad(format!("frame {}: bad header: {e}", self.frames)))?;
-        if h.width == 0 || h.height == 0 || h.width * h.height > 16 << 20 {
+        let pixels = h.width.checked_mul(h.height).filter(|&p| p > 0 && p <= MAX_PIXELS);
+        let Some(pixels) = pixels else {
             return Err(bad(format!("frame {}: impossible size {}×{}", self.frames, h.width, h.height)));
+        };
+        // Times only go forward, by less than a minute a frame: a recording is continuous.
+        if h.t_us < self.last_t_us || h.t_us - self.last_t_us > MAX_GAP_US {
+            let (from, to) = (self.last_t_us, h.t_us);
+            return Err(bad(format!("frame {}: its time jumps from {from} µs to {to} µs", self.frames)));
         }
-        let mut rgb = vec![0u8; h.width * h.height * 3];
+        self.last_t_us = h.t_us;
+        let mut rgb = vec![0u8; pixels * 3];
         self.input
             .read_exact(&mut rgb)
             .map_err(|_| bad(format!("frame {}: cut short (the recording is truncated)", self.frames)))?;

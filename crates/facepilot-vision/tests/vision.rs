@@ -120,6 +120,52 @@ fn a_recording_replays_the_same_frames_and_a_cut_one_is_an_error() {
 }
 
 #[test]
+fn a_hostile_recording_header_is_an_error_never_a_panic_or_a_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.fprec");
+    let header = |h: &str| format!("facepilot-recording 1\n{h}\n").into_bytes();
+    for (h, want) in [
+        // Sizes whose product overflows, or too big to hold.
+        (
+            r#"{"index":0,"width":18446744073709551615,"height":3,"t_us":0,"face":null,"performing":null}"#,
+            "impossible size",
+        ),
+        (r#"{"index":0,"width":100000,"height":100000,"t_us":0,"face":null,"performing":null}"#, "impossible size"),
+        // A timestamp years ahead: not a sleep of years.
+        (r#"{"index":0,"width":1,"height":1,"t_us":18446744073709551615,"face":null,"performing":null}"#, "jumps"),
+    ] {
+        std::fs::write(&path, header(h)).unwrap();
+        let mut rep = ReplaySource::open(&path, Pace::RealTime).unwrap();
+        let e = rep.next_frame().unwrap_err().to_string();
+        assert!(e.contains(want), "{h}: {e}");
+    }
+    // A "header" of a megabyte with no newline is refused without reading it all.
+    let mut big = b"facepilot-recording 1\n".to_vec();
+    big.extend(std::iter::repeat_n(b'x', 1 << 20));
+    std::fs::write(&path, big).unwrap();
+    let e = ReplaySource::open(&path, Pace::Fast).unwrap().next_frame().unwrap_err().to_string();
+    assert!(e.contains("header longer"), "{e}");
+}
+
+#[test]
+fn a_frame_folder_plays_in_the_order_its_numbers_say() {
+    let dir = tempfile::tempdir().unwrap();
+    // 1.png … 12.png, unpadded, each a flat grey of its number: text order would put 10 before 2.
+    for k in 1..=12u8 {
+        image::RgbImage::from_pixel(8, 8, image::Rgb([k * 10, k * 10, k * 10]))
+            .save(dir.path().join(format!("{k}.png")))
+            .unwrap();
+    }
+    let o = SourceOptions { pace: Pace::Fast, ..SourceOptions::default() };
+    let mut s = source::open(&format!("frames:{}", dir.path().display()), &o).unwrap();
+    let mut greys = Vec::new();
+    while let Some(f) = s.next_frame().unwrap() {
+        greys.push(f.rgb[0] / 10);
+    }
+    assert_eq!(greys, (1..=12).collect::<Vec<u8>>());
+}
+
+#[test]
 fn the_streaming_recognizer_matches_the_network_on_each_window() {
     let config = GbaConfig::new().with_width(0.5).with_image_size(48).with_frames(4).with_frame_stride(2);
     let net = Gba::new(&config, &cpu()).unwrap();

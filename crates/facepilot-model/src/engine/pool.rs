@@ -4,10 +4,14 @@
 //! gone to sleep costs a futex wake of tens of µs on a 2-core VM (measured: two threads were
 //! slower than one). These helpers spin between layers instead, and park only after a few
 //! milliseconds without work (between frames), so a hand-off costs a cache line.
+//!
+//! Soundness: one job at a time (a lock, so clones of an engine sharing the pool take turns),
+//! and [`SpinPool::run`] never returns, nor unwinds, before every helper is done with the
+//! borrowed closure.
 
 use std::cell::UnsafeCell;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -39,6 +43,8 @@ unsafe impl Send for Shared {}
 pub struct SpinPool {
     shared: Arc<Shared>,
     threads: Vec<JoinHandle<()>>,
+    /// Held for the length of a job: the job slot is one.
+    one_job: Mutex<()>,
 }
 
 impl std::fmt::Debug for SpinPool {
@@ -67,7 +73,7 @@ impl SpinPool {
                     .expect("spawning an engine helper thread")
             })
             .collect();
-        Self { shared, threads }
+        Self { shared, threads, one_job: Mutex::new(()) }
     }
 
     /// Threads that share a job (helpers + the caller).
@@ -75,8 +81,11 @@ impl SpinPool {
         self.threads.len() + 1
     }
 
-    /// Runs `f(0)` here and `f(1..width)` on the helpers; returns when all are done.
+    /// Runs `f(0)` here and `f(1..width)` on the helpers; returns when all are done. A panic
+    /// in any share is raised here, once every share has finished.
     pub fn run<F: Fn(usize) + Sync>(&self, f: &F) {
+        // A panic of an earlier job left the lock poisoned, not the pool: go on.
+        let _turn = self.one_job.lock().unwrap_or_else(|e| e.into_inner());
         let s = &*self.shared;
         let job: &(dyn Fn(usize) + Sync) = f;
         // SAFETY: the pointer outlives every use: this function does not return before
@@ -91,11 +100,16 @@ impl SpinPool {
                 t.thread().unpark();
             }
         }
-        f(0);
+        // The helpers borrow `f` until `pending` is 0: wait for them even if our share panics.
+        let mine = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| f(0)));
         while s.pending.load(Ordering::Acquire) > 0 {
             std::hint::spin_loop();
         }
-        assert!(!s.panicked.load(Ordering::Relaxed), "an engine helper thread panicked");
+        if let Err(panic) = mine {
+            s.panicked.store(false, Ordering::Relaxed);
+            std::panic::resume_unwind(panic);
+        }
+        assert!(!s.panicked.swap(false, Ordering::Relaxed), "an engine helper thread panicked");
     }
 }
 
@@ -164,5 +178,53 @@ mod tests {
             hits[i].fetch_add(1, Ordering::Relaxed);
         });
         assert!(hits.iter().all(|h| h.load(Ordering::Relaxed) == 1001));
+    }
+
+    #[test]
+    fn a_panicking_share_unwinds_only_once_the_helpers_are_done_with_the_job() {
+        let pool = SpinPool::new(2);
+        let done = AtomicUsize::new(0);
+        let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            pool.run(&|i| {
+                if i == 0 {
+                    panic!("the caller's share fails");
+                }
+                std::thread::sleep(Duration::from_millis(30));
+                done.fetch_add(1, Ordering::SeqCst);
+            })
+        }));
+        assert!(caught.is_err());
+        // Had `run` unwound at once, the helpers would still be in the job (and in `done`).
+        assert_eq!(done.load(Ordering::SeqCst), 2);
+        // A helper's panic is raised once, and the pool still works after both.
+        let helper = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| pool.run(&|i| assert_ne!(i, 1))));
+        assert!(helper.is_err());
+        let hits = AtomicUsize::new(0);
+        pool.run(&|_| {
+            hits.fetch_add(1, Ordering::SeqCst);
+        });
+        assert_eq!(hits.load(Ordering::SeqCst), 3);
+    }
+
+    #[test]
+    fn two_callers_sharing_a_pool_take_turns() {
+        let pool = Arc::new(SpinPool::new(1));
+        let callers: Vec<_> = (0..2)
+            .map(|_| {
+                let pool = Arc::clone(&pool);
+                std::thread::spawn(move || {
+                    let hits: Vec<AtomicUsize> = (0..2).map(|_| AtomicUsize::new(0)).collect();
+                    for _ in 0..2000 {
+                        pool.run(&|i| {
+                            hits[i].fetch_add(1, Ordering::Relaxed);
+                        });
+                    }
+                    hits.iter().map(|h| h.load(Ordering::Relaxed)).collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        for c in callers {
+            assert_eq!(c.join().unwrap(), [2000, 2000], "each caller's job ran once per index");
+        }
     }
 }

@@ -6,7 +6,8 @@
 //! FaceGest-style folder writer behind `facepilot gen`), [`dataset`] (the folder loader, its
 //! frames in [`natural`] order),
 //! [`split`] (stratified and subject-independent k-fold), [`augment`] (training's random
-//! augmentation), [`actor`] (the live synthetic actor). The classes and the network's input
+//! augmentation), [`actor`] (the live synthetic actor), [`recording`] (the `--record` file
+//! format, read as untrusted input). The classes and the network's input
 //! are `facepilot-gestures`'.
 
 pub mod actor;
@@ -16,6 +17,7 @@ pub mod dataset;
 pub mod face;
 pub mod generate;
 pub mod natural;
+pub mod recording;
 pub mod render;
 pub mod rng;
 pub mod split;

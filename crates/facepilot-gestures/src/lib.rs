@@ -4,12 +4,15 @@
 //! Layout, in the order a frame takes: [`classes`] (the gesture classes of DESIGN §2 and the
 //! label swap a horizontal flip implies), [`preprocess`] (a square crop resized to the model's
 //! side, ImageNet normalisation), [`warp`] (the same geometric and photometric change for every
-//! frame of a clip: training's augmentation and inference's extra views).
+//! frame of a clip: training's augmentation and inference's extra views), [`npy`] (clips as
+//! NumPy arrays, for `predict` and the parity tests).
 
 pub mod classes;
+pub mod npy;
 pub mod preprocess;
 pub mod warp;
 
 pub use classes::{CLASSES, class_id, mirrored};
+pub use npy::{NpyArray, NpyError};
 pub use preprocess::{MEAN, STD, Square, crop_resize, normalise_into};
 pub use warp::Augment;

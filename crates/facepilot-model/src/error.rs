@@ -49,14 +49,6 @@ pub enum ModelError {
     /// An input of the wrong shape.
     #[error("bad input shape: {0}")]
     Shape(String),
-    /// A `.npy` file that is not what we read.
-    #[error("{path}: {message}")]
-    Npy {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong with it.
-        message: String,
-    },
 }
 
 /// Shorthand for results of this crate.

@@ -5,8 +5,7 @@
 //! backbone), [`attention`], [`linear`], [`lstm`], [`gba`] (the network, `frame_features` +
 //! `classify`), [`weights`] (safetensors with PyTorch/timm names), [`folder`] (model folders:
 //! weights with `config.json`), [`engine`] (the fast per-frame path on plain `f32` buffers),
-//! [`infer`] (inference helpers, the views' readout), [`stats`] (parameters and MACs), [`npy`]
-//! (NumPy arrays), [`error`].
+//! [`infer`] (inference helpers, the views' readout), [`stats`] (parameters and MACs), [`error`].
 
 pub mod attention;
 pub mod config;
@@ -20,12 +19,10 @@ pub mod ghostnet;
 pub mod infer;
 pub mod linear;
 pub mod lstm;
-pub mod npy;
 pub mod stats;
 pub mod weights;
 
 pub use config::{GESTURES_11, GbaConfig};
 pub use error::{ModelError, Result};
 pub use gba::{Gba, GbaTrace};
-pub use npy::NpyArray;
 pub use stats::{MacCounts, ParamCounts};

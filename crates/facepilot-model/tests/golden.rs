@@ -7,12 +7,13 @@ use std::path::PathBuf;
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
+use facepilot_gestures::NpyArray;
+use facepilot_model::GbaConfig;
 use facepilot_model::engine::FastGba;
 use facepilot_model::gba::Gba;
 use facepilot_model::ghostnet::GhostNet;
 use facepilot_model::lstm::BiLstm;
 use facepilot_model::weights::{TensorFile, load_into};
-use facepilot_model::{GbaConfig, NpyArray};
 
 const TOL: f32 = 1e-4;
 

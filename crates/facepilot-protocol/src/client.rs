@@ -315,10 +315,7 @@ async fn run(
                     let fatal = ["unauthorized", "protocol_version", "wrong_robot"];
                     if fatal.iter().any(|code| reason.starts_with(code)) {
                         // Retrying cannot help: whatever waits for the link is given up, and said so.
-                        for (seq, p) in std::mem::take(&mut pending) {
-                            let why = format!("the server refused the link: {reason}");
-                            emit(ClientEvent::Dropped { seq, command: p.msg.command, reason: why });
-                        }
+                        give_up_all(&mut pending, &emit, &format!("the server refused the link: {reason}"));
                         emit(ClientEvent::LinkLost(reason));
                         return;
                     }
@@ -332,7 +329,8 @@ async fn run(
                         tokio::select! {
                             _ = &mut wait => break,
                             r = rx.recv() => match r {
-                                None | Some(Request::Shutdown) => return,
+                                None => return,
+                                Some(Request::Shutdown) => return give_up_all(&mut pending, &emit, "the client shut down"),
                                 Some(Request::Send(m)) => queue_offline(&mut pending, m, &emit),
                             },
                         }
@@ -362,7 +360,8 @@ async fn run(
         let lost = loop {
             tokio::select! {
                 r = rx.recv() => match r {
-                    None | Some(Request::Shutdown) => return,
+                    None => return,
+                    Some(Request::Shutdown) => return give_up_all(&mut pending, &emit, "the client shut down"),
                     Some(Request::Send(m)) => {
                         let now = Instant::now();
                         if let Err(e) = link.send(&Message::Command(m.clone())).await {
@@ -431,6 +430,13 @@ async fn run(
                 emit(ClientEvent::Dropped { seq: s, command: p.msg.command, reason: format!("link lost: {lost}") });
             }
         }
+    }
+}
+
+/// Reports every command still waiting as given up, with `why`.
+fn give_up_all(pending: &mut BTreeMap<u64, Pending>, emit: &impl Fn(ClientEvent), why: &str) {
+    for (seq, p) in std::mem::take(pending) {
+        emit(ClientEvent::Dropped { seq, command: p.msg.command, reason: why.to_string() });
     }
 }
 

@@ -48,6 +48,10 @@ pub enum BackendRequest {
         robot: usize,
         /// The command.
         command: Command,
+        /// The client that sent it, and its seq (for logs: each pair runs at most once).
+        client: String,
+        /// Its seq.
+        seq: u64,
         /// Server time it arrived.
         received_at_us: u64,
         /// The client's send time, from its message (its clock, not ours).
@@ -531,6 +535,8 @@ async fn execute(shared: &Shared, robot: usize, j: Judged) -> Message {
     let req = BackendRequest::Execute {
         robot,
         command: c.command,
+        client: client.clone(),
+        seq: c.seq,
         received_at_us,
         sent_at_us: c.sent_at_us,
         claim: claim.clone(),
@@ -569,6 +575,60 @@ async fn execute(shared: &Shared, robot: usize, j: Judged) -> Message {
             match ex.result {
                 Ok(()) => ack(AckStatus::Executed, None, ex.executed_at_us, ex.state),
                 Err(reason) => ack(AckStatus::Rejected, Some(reason), ex.executed_at_us, ex.state),
+            }
+        }
+    }
+}
+
+/// For the fuzzer (`fuzz/fuzz_targets/session.rs`): a whole server session from raw bytes, as
+/// one connection after another, with no sockets and a robot that executes every command at
+/// once. The first byte picks UDP rules (bit 0) and a token (bit 1); the rest is the stream.
+/// Every message goes through the same `handle`, `submit_command`, sessions and name counts as
+/// on a real port; nothing may panic.
+#[doc(hidden)]
+pub fn fuzz_session(input: &[u8]) {
+    let Some((&flags, stream)) = input.split_first() else { return };
+    let mut config = ServerConfig::new(vec!["r0".into()]);
+    config.command_queue = 4;
+    if flags & 2 != 0 {
+        config.token = Some("a-token-for-the-fuzzer".into());
+    }
+    let (backend, _requests) = mpsc::channel(4);
+    let (_states_tx, states) = watch::channel(vec![RobotState::default()]);
+    let shared = Shared {
+        sessions: vec![Mutex::new(Sessions::default())],
+        names: vec![Mutex::new(HashMap::new())],
+        config,
+        ports: Vec::new(),
+        backend,
+        states,
+        next_session: Mutex::new(0),
+    };
+    let (tx, mut rx) = mpsc::channel(shared.config.command_queue);
+    let worker = CommandWorker { tx };
+    let mut peer = Peer::new(0, flags & 1 != 0);
+    let mut buf = bytes::BytesMut::from(stream);
+    while let Some(frame) = crate::frame::next_frame(&mut buf) {
+        match frame {
+            crate::frame::Frame::Message(Message::Command(c)) => {
+                let _ = submit_command(&shared, &peer, &worker, c);
+            }
+            crate::frame::Frame::Message(m) => {
+                if handle(&shared, &mut peer, m).close {
+                    if let Some(name) = peer.client.take() {
+                        shared.release_name(0, &name);
+                    }
+                    peer = Peer::new(0, flags & 1 != 0);
+                }
+            }
+            crate::frame::Frame::Bad(_) | crate::frame::Frame::Oversize(_) => {}
+        }
+        // The robot: every waiting command runs now.
+        while let Ok(j) = rx.try_recv() {
+            if j.apply {
+                shared.sessions[0].lock().unwrap_or_else(|e| e.into_inner()).executed(&j.client, j.msg.seq, now_us());
+            } else {
+                let _ = duplicate(&shared, 0, j);
             }
         }
     }

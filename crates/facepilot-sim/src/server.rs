@@ -21,6 +21,10 @@ pub struct CommandLog {
     pub robot: String,
     /// The command.
     pub command: Command,
+    /// The client that sent it.
+    pub client: String,
+    /// Its seq.
+    pub seq: u64,
     /// `None` when executed, else why it was refused.
     pub refused: Option<String>,
     /// The client's send time (µs, its clock: on one machine, `t_us − sent_at_us` is the
@@ -86,7 +90,7 @@ async fn run(
                 Some(BackendRequest::Alive { robot, idle }) => world.alive_since(robot, idle),
                 // Refused by the server already (too late): it must never run.
                 Some(BackendRequest::Execute { claim, .. }) if !claim.take() => {}
-                Some(BackendRequest::Execute { robot, command, sent_at_us, reply, .. }) => {
+                Some(BackendRequest::Execute { robot, command, client, seq, sent_at_us, reply, .. }) => {
                     let result = world.execute(robot, command);
                     let t_us = now_us();
                     let state = world.state(robot, t_us);
@@ -94,6 +98,8 @@ async fn run(
                         t_us,
                         robot: state.robot.clone(),
                         command,
+                        client,
+                        seq,
                         refused: result.as_ref().err().cloned(),
                         sent_at_us,
                     });

@@ -191,7 +191,8 @@ impl World {
     /// watchdog counts from then, so a loop that stalled halts the robot 500 ms after its last
     /// frame however many heartbeats its socket still sends.
     pub fn alive_since(&mut self, i: usize, idle: std::time::Duration) {
-        let idle_steps = (idle.as_secs_f64() * STEP_HZ).floor() as u64;
+        // Rounded up: the loop went silent at least this many steps ago.
+        let idle_steps = (idle.as_secs_f64() * STEP_HZ).ceil() as u64;
         let at = self.steps.saturating_sub(idle_steps);
         if let Some(r) = self.robots.get_mut(i)
             && at > r.last_alive_step

@@ -2,13 +2,13 @@
 //! embedded default, with ground truth), an image folder, a recorded session, a camera
 //! (feature `camera`). `--record FILE` writes what any source produced, `replay:FILE` plays it.
 
-use std::io::{BufRead, BufReader, BufWriter, Read, Write};
+use std::io::{BufReader, BufWriter};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use facepilot_data::actor::{Actor, Script, Truth};
+use facepilot_data::recording::{FrameHeader, RecordingReader, RecordingWriter};
 use facepilot_protocol::time::now_us;
-use serde::{Deserialize, Serialize};
 
 /// One captured frame.
 #[derive(Debug, Clone)]
@@ -230,25 +230,9 @@ impl FrameSource for FolderSource {
     }
 }
 
-/// A recorded frame's header line in a recording.
-#[derive(Debug, Serialize, Deserialize)]
-struct RecordedFrame {
-    index: u64,
-    width: usize,
-    height: usize,
-    /// µs after the first frame.
-    t_us: u64,
-    /// `[cx, cy, side]` of the true face crop, when known.
-    face: Option<[f32; 3]>,
-    performing: Option<usize>,
-}
-
-const MAGIC: &str = "facepilot-recording 1";
-
-/// Writes frames to a recording: a `MAGIC` line, then per frame a JSON header line and its
-/// raw RGB bytes.
+/// Writes frames to a recording (`facepilot_data::recording`'s format).
 pub struct Recorder {
-    out: BufWriter<std::fs::File>,
+    out: RecordingWriter<BufWriter<std::fs::File>>,
     path: PathBuf,
     first_us: Option<u64>,
 }
@@ -257,15 +241,14 @@ impl Recorder {
     /// Creates `path`.
     pub fn create(path: &Path) -> Result<Self, SourceError> {
         let err = |e: std::io::Error| SourceError::Io { path: path.to_path_buf(), message: e.to_string() };
-        let mut out = BufWriter::new(std::fs::File::create(path).map_err(err)?);
-        writeln!(out, "{MAGIC}").map_err(err)?;
+        let out = RecordingWriter::new(BufWriter::new(std::fs::File::create(path).map_err(err)?)).map_err(err)?;
         Ok(Self { out, path: path.to_path_buf(), first_us: None })
     }
 
     /// Appends a frame.
     pub fn write(&mut self, f: &Frame) -> Result<(), SourceError> {
         let first = *self.first_us.get_or_insert(f.captured_at_us);
-        let h = RecordedFrame {
+        let h = FrameHeader {
             index: f.index,
             width: f.width,
             height: f.height,
@@ -273,9 +256,7 @@ impl Recorder {
             face: f.truth.as_ref().map(|t| [t.face.0, t.face.1, t.face.2]),
             performing: f.truth.as_ref().and_then(|t| t.performing),
         };
-        let err = |e: std::io::Error| SourceError::Io { path: self.path.clone(), message: e.to_string() };
-        writeln!(self.out, "{}", serde_json::to_string(&h).unwrap_or_default()).map_err(err)?;
-        self.out.write_all(&f.rgb).map_err(err)
+        self.out.write(&h, &f.rgb).map_err(|e| SourceError::Io { path: self.path.clone(), message: e.to_string() })
     }
 
     /// Flushes the file.
@@ -286,75 +267,37 @@ impl Recorder {
 
 /// Plays a recording back with its original timing (or as fast as possible).
 pub struct ReplaySource {
-    input: BufReader<std::fs::File>,
+    input: RecordingReader<BufReader<std::fs::File>>,
     path: PathBuf,
     pace: Pace,
     start: Option<Instant>,
-    frames: u64,
-    last_t_us: u64,
 }
-
-/// The longest header line a recording may have.
-const MAX_HEADER: usize = 4096;
-/// The most pixels a recorded frame may have (16 M: 4K is 8.3 M).
-const MAX_PIXELS: usize = 16 << 20;
-/// The longest gap between two recorded frames, µs.
-const MAX_GAP_US: u64 = 60_000_000;
 
 impl ReplaySource {
     /// Opens `path`, checking it is a recording.
     pub fn open(path: &Path, pace: Pace) -> Result<Self, SourceError> {
         let f = std::fs::File::open(path)
             .map_err(|e| SourceError::Io { path: path.to_path_buf(), message: e.to_string() })?;
-        let mut input = BufReader::new(f);
-        let mut first = String::new();
-        input
-            .read_line(&mut first)
-            .map_err(|e| SourceError::Io { path: path.to_path_buf(), message: e.to_string() })?;
-        if first.trim_end() != MAGIC {
-            return Err(SourceError::Replay { path: path.to_path_buf(), message: "not a facepilot recording".into() });
-        }
-        Ok(Self { input, path: path.to_path_buf(), pace, start: None, frames: 0, last_t_us: 0 })
+        let input = RecordingReader::new(BufReader::new(f))
+            .map_err(|message| SourceError::Replay { path: path.to_path_buf(), message })?;
+        Ok(Self { input, path: path.to_path_buf(), pace, start: None })
     }
 }
 
 impl FrameSource for ReplaySource {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        let bad = |m: String| SourceError::Replay { path: self.path.clone(), message: m };
-        let mut line = String::new();
-        // A header is a short line: a file with none is not read whole into memory.
-        let n = (&mut self.input).take(MAX_HEADER as u64).read_line(&mut line).map_err(|e| bad(e.to_string()))?;
-        if n == 0 {
-            return Ok(None);
-        }
-        if !line.ends_with('\n') && n >= MAX_HEADER {
-            return Err(bad(format!("frame {}: header longer than {MAX_HEADER} bytes", self.frames)));
-        }
-        let h: RecordedFrame = serde_json::from_str(line.trim_end())
-            .map_err(|e| bad(format!("frame {}: bad header: {e}", self.frames)))?;
-        let pixels = h.width.checked_mul(h.height).filter(|&p| p > 0 && p <= MAX_PIXELS);
-        let Some(pixels) = pixels else {
-            return Err(bad(format!("frame {}: impossible size {}×{}", self.frames, h.width, h.height)));
-        };
-        // Times only go forward, by less than a minute a frame: a recording is continuous.
-        if h.t_us < self.last_t_us || h.t_us - self.last_t_us > MAX_GAP_US {
-            let (from, to) = (self.last_t_us, h.t_us);
-            return Err(bad(format!("frame {}: its time jumps from {from} µs to {to} µs", self.frames)));
-        }
-        self.last_t_us = h.t_us;
-        let mut rgb = vec![0u8; pixels * 3];
-        self.input
-            .read_exact(&mut rgb)
-            .map_err(|_| bad(format!("frame {}: cut short (the recording is truncated)", self.frames)))?;
+        let next =
+            self.input.next_frame().map_err(|message| SourceError::Replay { path: self.path.clone(), message })?;
+        let Some((h, rgb)) = next else { return Ok(None) };
         if let Pace::RealTime = self.pace {
+            // The reader bounds each step to a minute, so this never sleeps for long.
             let start = *self.start.get_or_insert_with(Instant::now);
-            let due = start + Duration::from_micros(h.t_us);
+            let due = start.checked_add(Duration::from_micros(h.t_us));
             let now = Instant::now();
-            if due > now {
+            if let Some(due) = due.filter(|&d| d > now) {
                 std::thread::sleep(due - now);
             }
         }
-        self.frames += 1;
         Ok(Some(Frame {
             rgb,
             width: h.width,

@@ -37,6 +37,9 @@ enum BenchWhat {
     Detector(super::bench_live::DetectorBench),
     /// Training throughput (clips/s) beside the PyTorch reference's.
     Train(super::bench_live::TrainBench),
+    /// The link under faults: 3 robots × 4 clients, clients killed, connections stalled, UDP
+    /// datagrams dropped, malformed frames; every command accounted for.
+    LinkFaults(super::bench_faults::FaultBench),
 }
 
 #[derive(Args, Debug)]
@@ -113,6 +116,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         BenchWhat::Pipeline(b) => super::bench_live::pipeline(b, &a.common),
         BenchWhat::Detector(b) => super::bench_live::detector(b, &a.common),
         BenchWhat::Train(b) => super::bench_live::train(b, &a.common),
+        BenchWhat::LinkFaults(b) => super::bench_faults::run(b, &a.common),
     }
 }
 

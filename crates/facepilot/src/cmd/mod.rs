@@ -1,6 +1,7 @@
 //! One module per subcommand, plus the flags they share.
 
 pub mod bench;
+pub mod bench_faults;
 pub mod bench_live;
 pub mod control;
 pub mod demo;

@@ -4,8 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
+use facepilot_gestures::NpyArray;
+use facepilot_model::Gba;
 use facepilot_model::infer::{cpu, predict, softmax_row};
-use facepilot_model::{Gba, NpyArray};
 
 use super::Common;
 

@@ -1,8 +1,23 @@
 //! NumPy `.npy` files of little-endian f32 in C order: what clips and golden outputs come in.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use crate::error::{ModelError, Result};
+/// A `.npy` file that could not be read or written, naming it and why.
+#[derive(Debug)]
+pub struct NpyError {
+    /// The file.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub message: String,
+}
+
+impl std::fmt::Display for NpyError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.path.display(), self.message)
+    }
+}
+
+impl std::error::Error for NpyError {}
 
 /// An f32 array with its shape.
 #[derive(Debug, Clone, PartialEq)]
@@ -15,9 +30,10 @@ pub struct NpyArray {
 
 impl NpyArray {
     /// Reads a `.npy` file (version 1–3, dtype `<f4`, C order).
-    pub fn read(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| ModelError::Io { path: path.to_path_buf(), source })?;
-        Self::parse(&bytes).map_err(|message| ModelError::Npy { path: path.to_path_buf(), message })
+    pub fn read(path: &Path) -> Result<Self, NpyError> {
+        let err = |message: String| NpyError { path: path.to_path_buf(), message };
+        let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+        Self::parse(&bytes).map_err(err)
     }
 
     /// Parses `.npy` bytes.
@@ -79,8 +95,8 @@ impl NpyArray {
     }
 
     /// Writes a `.npy` file.
-    pub fn write(&self, path: &Path) -> Result<()> {
-        std::fs::write(path, self.to_bytes()).map_err(|source| ModelError::Io { path: path.to_path_buf(), source })
+    pub fn write(&self, path: &Path) -> Result<(), NpyError> {
+        std::fs::write(path, self.to_bytes()).map_err(|e| NpyError { path: path.to_path_buf(), message: e.to_string() })
     }
 }
 

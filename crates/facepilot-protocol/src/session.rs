@@ -45,7 +45,9 @@ pub struct Sessions {
 impl Sessions {
     /// Judges `(client, seq)` carrying `command`, and records it if it is to be applied.
     pub fn judge(&mut self, client: &str, seq: u64, command: Command, now_us: u64) -> Verdict {
-        if !self.by_client.contains_key(client) && self.by_client.len() >= MAX_SESSIONS {
+        // A new client: forget the long-silent ones first (a client killed mid-stream never
+        // says goodbye), so the table follows the clients alive, not all there ever were.
+        if !self.by_client.contains_key(client) {
             self.prune(now_us);
         }
         let s = self.by_client.entry(client.to_string()).or_default();
@@ -76,7 +78,7 @@ impl Sessions {
     }
 
     /// Forgets sessions silent for [`SESSION_TTL_US`], then, while still full, the one silent
-    /// longest.
+    /// longest (O(sessions), once per new client).
     fn prune(&mut self, now_us: u64) {
         self.by_client.retain(|_, s| now_us.saturating_sub(s.last_us) < SESSION_TTL_US);
         while self.by_client.len() >= MAX_SESSIONS {
@@ -169,6 +171,16 @@ mod tests {
         // The newest are kept.
         let last = format!("c{}", MAX_SESSIONS as u64 * 3 - 1);
         assert_eq!(s.judge(&last, 1, Command::Arm, 0), Verdict::InFlight);
+    }
+
+    #[test]
+    fn sessions_silent_for_a_minute_are_forgotten_when_a_new_client_comes() {
+        let mut s = Sessions::default();
+        assert_eq!(s.judge("old", 1, Command::Arm, 0), Verdict::Apply);
+        assert_eq!(s.judge("recent", 1, Command::Arm, SESSION_TTL_US / 2), Verdict::Apply);
+        assert_eq!(s.judge("new", 1, Command::Arm, SESSION_TTL_US + 1), Verdict::Apply);
+        assert_eq!(s.len(), 2, "`old` is gone, `recent` and `new` stay");
+        assert_eq!(s.seen("old", 1), None);
     }
 
     #[test]

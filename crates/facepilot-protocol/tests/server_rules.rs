@@ -262,3 +262,20 @@ async fn over_udp_a_stranger_earns_one_short_error_and_a_failed_token_silence() 
     assert_eq!(got.first().map(|m| m["type"].clone()), Some("welcome".into()), "{got:?}");
     s.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn udp_peers_are_bounded() {
+    let (s, _) = server(Duration::ZERO, |c| c.max_udp_peers = 2).await;
+    let port = s.ports[0].udp.unwrap();
+    let wait = Duration::from_millis(300);
+    let mut socks = Vec::new();
+    for i in 0..3 {
+        let sock = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let got = udp_exchange(&sock, port, &hello(&format!("p{i}"), None), wait).await;
+        socks.push((sock, got));
+    }
+    assert_eq!(socks[0].1[0]["type"], "welcome");
+    assert_eq!(socks[1].1[0]["type"], "welcome");
+    assert_eq!(socks[2].1[0]["code"], "too_many_peers", "{:?}", socks[2].1);
+    s.shutdown().await;
+}

@@ -173,7 +173,7 @@ fn header(ui: &mut egui::Ui, s: &MonitorState) {
 
 /// The emergency stop: `STOP` on the loop's next frame, whatever the face does.
 fn stop_button(ui: &mut egui::Ui, monitor: &facepilot_vision::Monitor) {
-    let text = egui::RichText::new("STOP").strong().size(18.0).color(egui::Color32::WHITE);
+    let text = egui::RichText::new("STOP").heading().strong().color(egui::Color32::WHITE);
     let button = egui::Button::new(text).fill(RED).min_size(egui::vec2(120.0, 30.0));
     if ui.add(button).on_hover_text("halt the robot now (space bar in the terminal)").clicked() {
         monitor.stop_button().press();

@@ -83,6 +83,8 @@ struct Driver {
     client: Client,
     name: String,
     robot: usize,
+    /// When it was killed (its answers are settled a while after).
+    retired_at: Option<Instant>,
     /// seq → (command, outcome so far).
     sent: BTreeMap<u64, (Command, Option<Outcome>)>,
 }
@@ -125,6 +127,40 @@ const SCRIPT: [Command; 8] = [
     Command::Backward,
     Command::Stop,
 ];
+
+/// The names of settled clients, shared with the log's reader.
+struct SettledNames(Arc<std::sync::Mutex<std::collections::HashSet<String>>>);
+
+impl SettledNames {
+    fn insert(&mut self, name: String) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).insert(name);
+    }
+}
+
+/// Folds a driver's commands into the report, and forgets what the robots ran for it.
+fn settle_driver(d: &Driver, applied: &std::sync::Mutex<Applied>, report: &mut Report) {
+    let mut applied = applied.lock().unwrap_or_else(|e| e.into_inner());
+    for (seq, (command, outcome)) in &d.sent {
+        let ran = applied.remove(&(d.name.clone(), *seq));
+        match outcome {
+            Some(Outcome::Acked(AckStatus::Executed)) => report.executed += 1,
+            Some(Outcome::Acked(AckStatus::Duplicate)) => report.duplicates += 1,
+            Some(Outcome::Acked(AckStatus::Rejected)) => {
+                report.rejected += 1;
+                // Refused by the robot's rules is logged as refused; anything else ran.
+                if ran.is_some_and(|(_, refused_by_rules)| !refused_by_rules) {
+                    report.refused_executed += 1;
+                }
+            }
+            Some(Outcome::Dropped) => report.dropped_reported += 1,
+            None if command.kind() != CommandKind::Motion => report.lost += 1,
+            None => report.lost_motion += 1,
+        }
+        if ran.is_some_and(|(n, _)| n > 1) {
+            report.executed_twice += 1;
+        }
+    }
+}
 
 /// Resident memory of this process, KiB.
 fn rss_kib() -> u64 {
@@ -348,12 +384,19 @@ async fn faults(b: &FaultBench, common: &Common, panics: Arc<AtomicU64>) -> Resu
     let mut log = sim.log.subscribe();
     // Every command the robots applied (or refused by their rules), by (client, seq).
     let applied: Arc<std::sync::Mutex<Applied>> = Arc::default();
+    // Clients whose commands are all settled, and runs seen for them afterwards.
+    let settled: Arc<std::sync::Mutex<std::collections::HashSet<String>>> = Arc::default();
+    let late = Arc::new(AtomicU64::new(0));
     {
-        let applied = Arc::clone(&applied);
+        let (applied, settled, late) = (Arc::clone(&applied), Arc::clone(&settled), Arc::clone(&late));
         tokio::spawn(async move {
             loop {
                 match log.recv().await {
                     Ok(CommandLog { client, seq, refused, .. }) => {
+                        if settled.lock().unwrap_or_else(|e| e.into_inner()).contains(&client) {
+                            late.fetch_add(1, Ordering::Relaxed);
+                            continue;
+                        }
                         let mut a = applied.lock().unwrap_or_else(|e| e.into_inner());
                         let e = a.entry((client, seq)).or_insert((0, refused.is_some()));
                         e.0 += 1;
@@ -378,7 +421,7 @@ async fn faults(b: &FaultBench, common: &Common, panics: Arc<AtomicU64>) -> Resu
         let addr = if udp { relays[r].to_string() } else { tcp(r) };
         let mut cc = ClientConfig::new(addr, name.clone(), format!("r{r}"));
         cc.udp = udp;
-        Driver { client: Client::start(cc), name, robot: r, sent: BTreeMap::new() }
+        Driver { client: Client::start(cc), name, robot: r, retired_at: None, sent: BTreeMap::new() }
     };
     let mut drivers: Vec<Driver> = Vec::new();
     for r in 0..driven {
@@ -389,6 +432,7 @@ async fn faults(b: &FaultBench, common: &Common, panics: Arc<AtomicU64>) -> Resu
     let malformed = Arc::new(AtomicU64::new(0));
     tokio::spawn(hostile(sim.server.ports[0].tcp, b.malformed, b.seconds, Arc::clone(&malformed)));
     let mut report = Report { seconds: b.seconds, ..Report::default() };
+    let mut finished = SettledNames(Arc::clone(&settled));
     let mut retired: Vec<Driver> = Vec::new();
     let mut stalls: Vec<TcpStream> = Vec::new();
     let t0 = Instant::now();
@@ -411,10 +455,22 @@ async fn faults(b: &FaultBench, common: &Common, panics: Arc<AtomicU64>) -> Resu
         if step % 40 == 0 {
             let i = (step / 40) as usize % drivers.len();
             let (r, k) = (drivers[i].robot, i % b.clients.max(1));
-            let killed = std::mem::replace(&mut drivers[i], new_driver(r, k, generation));
+            let mut killed = std::mem::replace(&mut drivers[i], new_driver(r, k, generation));
             generation += 1;
             killed.client.shutdown();
+            killed.retired_at = Some(Instant::now());
             retired.push(killed);
+            // Settle the clients killed long enough ago, so that the run's own bookkeeping does
+            // not grow with its length (the memory figures are the server's).
+            let settle = Duration::from_secs(10);
+            let (old, young): (Vec<Driver>, Vec<Driver>) =
+                retired.drain(..).partition(|d| d.retired_at.is_some_and(|t| t.elapsed() > settle));
+            retired = young;
+            for mut d in old {
+                d.take_events();
+                settle_driver(&d, &applied, &mut report);
+                finished.insert(d.name.clone());
+            }
             report.clients_killed += 1;
             if let Ok(s) = TcpStream::connect(("127.0.0.1", sim.server.ports[r].tcp)).await {
                 stalls.push(s);
@@ -461,29 +517,11 @@ async fn faults(b: &FaultBench, common: &Common, panics: Arc<AtomicU64>) -> Resu
     drain(&mut drivers, &mut retired);
     report.rss_kib_end = rss_kib();
     report.malformed_sent = malformed.load(Ordering::Relaxed);
-    let applied = applied.lock().unwrap_or_else(|e| e.into_inner()).clone();
     for d in drivers.iter().chain(retired.iter()) {
-        for (seq, (command, outcome)) in &d.sent {
-            let ran = applied.get(&(d.name.clone(), *seq));
-            match outcome {
-                Some(Outcome::Acked(AckStatus::Executed)) => report.executed += 1,
-                Some(Outcome::Acked(AckStatus::Duplicate)) => report.duplicates += 1,
-                Some(Outcome::Acked(AckStatus::Rejected)) => {
-                    report.rejected += 1;
-                    // Refused by the robot's rules is logged as refused; anything else ran.
-                    if ran.is_some_and(|&(_, refused_by_rules)| !refused_by_rules) {
-                        report.refused_executed += 1;
-                    }
-                }
-                Some(Outcome::Dropped) => report.dropped_reported += 1,
-                None if command.kind() != CommandKind::Motion => report.lost += 1,
-                None => report.lost_motion += 1,
-            }
-            if ran.is_some_and(|&(n, _)| n > 1) {
-                report.executed_twice += 1;
-            }
-        }
+        settle_driver(d, &applied, &mut report);
     }
+    // Anything run for a client already settled ran after all its commands were answered.
+    report.executed_twice += late.load(Ordering::Relaxed);
     report.panics = panics.load(Ordering::Relaxed);
     drop(stalls);
     sim.shutdown().await;

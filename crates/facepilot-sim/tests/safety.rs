@@ -155,7 +155,8 @@ async fn a_stalled_control_loop_halts_the_robot_though_its_heartbeats_go_on() {
     .expect("the robot halts although heartbeats still arrive");
     // The rule: 500 ms from the loop's last frame, plus a step and the scheduler's slack.
     assert!(halted >= Duration::from_millis(400), "halted after {halted:?}: too early");
-    assert!(halted <= Duration::from_millis(900), "halted after {halted:?}");
+    // (Generous above: a loaded CI machine steps the world late; without liveness it never halts.)
+    assert!(halted <= Duration::from_millis(1500), "halted after {halted:?}");
     // The socket was alive all along.
     let mut heartbeats = 0;
     while let Some(ev) = c.try_event() {

@@ -48,7 +48,7 @@ pub struct ClientConfig {
     pub subscribe: bool,
     /// The heartbeats carry the time of the caller's last [`Client::mark_alive`] (its frame
     /// loop's liveness), so a stalled loop halts the robot although this task lives on; off,
-    /// they carry their own time (a client with no loop: the keyboard, `send`).
+    /// the heartbeat itself is the liveness (a client with no loop: the keyboard, `send`).
     pub loop_liveness: bool,
 }
 
@@ -375,14 +375,13 @@ async fn run(
                     hb_seq += 1;
                     hb_sent.insert(hb_seq, Instant::now());
                     while hb_sent.len() > 16 { hb_sent.pop_first(); }
-                    let sent_at_us = now_us();
-                    // The loop's liveness, or this task's own.
-                    let alive_at_us = liveness.as_ref().map_or(sent_at_us, |a| a.load(Ordering::Relaxed));
+                    // The loop's liveness; without one, this heartbeat is the task's own.
+                    let alive_at_us = liveness.as_ref().map(|a| a.load(Ordering::Relaxed));
                     let m = Message::Heartbeat(Heartbeat {
                         client: c.client.clone(),
                         seq: hb_seq,
-                        sent_at_us,
-                        alive_at_us: Some(alive_at_us),
+                        sent_at_us: now_us(),
+                        alive_at_us,
                     });
                     if let Err(e) = link.send(&m).await {
                         break format!("send failed: {e}");

@@ -208,6 +208,11 @@ impl Shared {
         }
     }
 
+    /// Robot `robot`'s latest state, as acks and state pushes carry it.
+    fn state(&self, robot: usize) -> RobotState {
+        self.states.borrow().get(robot).cloned().unwrap_or_default()
+    }
+
     /// Counts a connection under `name`; true when another one already had it.
     fn claim_name(&self, robot: usize, name: &str) -> bool {
         let mut names = self.names[robot].lock().unwrap_or_else(|e| e.into_inner());
@@ -481,23 +486,24 @@ fn submit_command(shared: &Shared, peer: &Peer, worker: &CommandWorker, c: Comma
     }
     let sessions = &shared.sessions[peer.robot];
     let verdict = sessions.lock().unwrap_or_else(|e| e.into_inner()).judge(&client, c.seq, c.command, received_at_us);
-    let ack = |status, reason: String, executed_at_us| {
-        let state = shared.states.borrow().get(peer.robot).cloned().unwrap_or_default();
-        Message::Ack(Ack {
-            client: client.clone(),
-            seq: c.seq,
-            status,
-            reason: Some(reason),
-            received_at_us,
-            executed_at_us,
-            state,
-        })
-    };
     let apply = match verdict {
         Verdict::Duplicate(done) => {
-            return Some(ack(AckStatus::Duplicate, format!("seq {} was already applied", c.seq), done));
+            return Some(duplicate_ack(shared, peer.robot, client, c.seq, received_at_us, done));
         }
-        Verdict::Reject(reason) => return Some(ack(AckStatus::Rejected, reason, received_at_us)),
+        Verdict::Reject(reason) => {
+            let state = shared.state(peer.robot);
+            let status = AckStatus::Rejected;
+            let (seq, reason) = (c.seq, Some(reason));
+            return Some(Message::Ack(Ack {
+                client,
+                seq,
+                status,
+                reason,
+                received_at_us,
+                executed_at_us: received_at_us,
+                state,
+            }));
+        }
         Verdict::InFlight => false,
         Verdict::Apply => true,
     };
@@ -515,15 +521,27 @@ fn submit_command(shared: &Shared, peer: &Peer, worker: &CommandWorker, c: Comma
 /// The ack of a copy that waited behind its original.
 fn duplicate(shared: &Shared, robot: usize, j: Judged) -> Message {
     let seen = shared.sessions[robot].lock().unwrap_or_else(|e| e.into_inner()).seen(&j.client, j.msg.seq);
-    let state = shared.states.borrow().get(robot).cloned().unwrap_or_default();
+    let done = seen.flatten().unwrap_or(j.received_at_us);
+    duplicate_ack(shared, robot, j.client, j.msg.seq, j.received_at_us, done)
+}
+
+/// The `duplicate` ack of `(client, seq)`, applied at `done_us`.
+fn duplicate_ack(
+    shared: &Shared,
+    robot: usize,
+    client: String,
+    seq: u64,
+    received_at_us: u64,
+    done_us: u64,
+) -> Message {
     Message::Ack(Ack {
-        client: j.client,
-        seq: j.msg.seq,
+        client,
+        seq,
         status: AckStatus::Duplicate,
-        reason: Some(format!("seq {} was already applied", j.msg.seq)),
-        received_at_us: j.received_at_us,
-        executed_at_us: seen.flatten().unwrap_or(j.received_at_us),
-        state,
+        reason: Some(format!("seq {seq} was already applied")),
+        received_at_us,
+        executed_at_us: done_us,
+        state: shared.state(robot),
     })
 }
 
@@ -567,8 +585,7 @@ async fn execute(shared: &Shared, robot: usize, j: Judged) -> Message {
         Err(why) => {
             let t = now_us();
             sessions.lock().unwrap_or_else(|e| e.into_inner()).executed(&client, c.seq, t);
-            let state = shared.states.borrow().get(robot).cloned().unwrap_or_default();
-            ack(AckStatus::Rejected, Some(why.into()), t, state)
+            ack(AckStatus::Rejected, Some(why.into()), t, shared.state(robot))
         }
         Ok(ex) => {
             sessions.lock().unwrap_or_else(|e| e.into_inner()).executed(&client, c.seq, ex.executed_at_us);

@@ -136,8 +136,7 @@ async fn serve_connection(
                 return Ok(());
             }
             _ = tick.tick(), if peer.subscribed => {
-                let state = shared.states.borrow().get(robot).cloned().unwrap_or_default();
-                wr.write_all(&encode_line(&Message::State(state))).await?;
+                wr.write_all(&encode_line(&Message::State(shared.state(robot)))).await?;
             }
             Some(((), ack)) = acks.recv() => wr.write_all(&encode_line(&ack)).await?,
             n = rd.read_buf(&mut buf) => {

@@ -65,7 +65,7 @@ pub(super) async fn udp_loop(shared: Arc<Shared>, robot: usize, socket: UdpSocke
                     keep
                 });
                 banned.retain(|_, f| f.until > now || now.duration_since(f.until) < MAX_BAN);
-                let state = shared.states.borrow().get(robot).cloned().unwrap_or_default();
+                let state = shared.state(robot);
                 for (addr, p) in peers.iter_mut().filter(|(_, p)| p.peer.subscribed) {
                     for d in p.fragmenter.datagrams(&Message::State(state.clone())) {
                         let _ = socket.send_to(&d, *addr).await;

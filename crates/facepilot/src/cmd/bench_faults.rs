@@ -128,15 +128,6 @@ const SCRIPT: [Command; 8] = [
     Command::Stop,
 ];
 
-/// The names of settled clients, shared with the log's reader.
-struct SettledNames(Arc<std::sync::Mutex<std::collections::HashSet<String>>>);
-
-impl SettledNames {
-    fn insert(&mut self, name: String) {
-        self.0.lock().unwrap_or_else(|e| e.into_inner()).insert(name);
-    }
-}
-
 /// Folds a driver's commands into the report, and forgets what the robots ran for it.
 fn settle_driver(d: &Driver, applied: &std::sync::Mutex<Applied>, report: &mut Report) {
     let mut applied = applied.lock().unwrap_or_else(|e| e.into_inner());
@@ -171,6 +162,27 @@ fn rss_kib() -> u64 {
         .unwrap_or(0)
 }
 
+/// Which datagrams a relay drops: a seeded xorshift, `share` of them.
+struct Lossy {
+    state: u64,
+    share: f64,
+}
+
+impl Lossy {
+    fn new(seed: u64, share: f64) -> Self {
+        Self { state: seed.max(1), share }
+    }
+
+    /// Whether to drop the next datagram.
+    fn drops(&mut self) -> bool {
+        let r = &mut self.state;
+        *r ^= *r << 13;
+        *r ^= *r >> 7;
+        *r ^= *r << 17;
+        (*r % 10_000) as f64 / 10_000.0 < self.share
+    }
+}
+
 /// A UDP relay on loopback that drops `drop` of the datagrams each way: clients talk to it as
 /// to the robot's port.
 async fn lossy_relay(server: SocketAddr, drop: f64) -> Result<SocketAddr> {
@@ -180,13 +192,7 @@ async fn lossy_relay(server: SocketAddr, drop: f64) -> Result<SocketAddr> {
         let front = Arc::new(front);
         // One upstream socket per client address, so replies find their way back.
         let mut ups: HashMap<SocketAddr, Arc<UdpSocket>> = HashMap::new();
-        let mut rng = 0x9E37_79B9_7F4A_7C15u64;
-        let mut lose = move || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng % 10_000) as f64 / 10_000.0 < drop
-        };
+        let mut lose = Lossy::new(0x9E37_79B9_7F4A_7C15, drop);
         let mut buf = vec![0u8; 65_536];
         loop {
             let Ok((n, from)) = front.recv_from(&mut buf).await else { return };
@@ -200,19 +206,11 @@ async fn lossy_relay(server: SocketAddr, drop: f64) -> Result<SocketAddr> {
                     let u = Arc::new(u);
                     ups.insert(from, Arc::clone(&u));
                     let (back, f) = (Arc::clone(&u), Arc::clone(&front));
-                    let mut lose_back = {
-                        let mut r = from.port() as u64 | 1;
-                        move || {
-                            r ^= r << 13;
-                            r ^= r >> 7;
-                            r ^= r << 17;
-                            (r % 10_000) as f64 / 10_000.0 < drop
-                        }
-                    };
+                    let mut lose_back = Lossy::new(u64::from(from.port()) | 1, drop);
                     tokio::spawn(async move {
                         let mut b = vec![0u8; 65_536];
                         while let Ok(n) = back.recv(&mut b).await {
-                            if !lose_back() {
+                            if !lose_back.drops() {
                                 let _ = f.send_to(&b[..n], from).await;
                             }
                         }
@@ -220,7 +218,7 @@ async fn lossy_relay(server: SocketAddr, drop: f64) -> Result<SocketAddr> {
                     u
                 }
             };
-            if !lose() {
+            if !lose.drops() {
                 let _ = up.send(&buf[..n]).await;
             }
         }
@@ -432,7 +430,6 @@ async fn faults(b: &FaultBench, common: &Common, panics: Arc<AtomicU64>) -> Resu
     let malformed = Arc::new(AtomicU64::new(0));
     tokio::spawn(hostile(sim.server.ports[0].tcp, b.malformed, b.seconds, Arc::clone(&malformed)));
     let mut report = Report { seconds: b.seconds, ..Report::default() };
-    let mut finished = SettledNames(Arc::clone(&settled));
     let mut retired: Vec<Driver> = Vec::new();
     let mut stalls: Vec<TcpStream> = Vec::new();
     let t0 = Instant::now();
@@ -469,7 +466,7 @@ async fn faults(b: &FaultBench, common: &Common, panics: Arc<AtomicU64>) -> Resu
             for mut d in old {
                 d.take_events();
                 settle_driver(&d, &applied, &mut report);
-                finished.insert(d.name.clone());
+                settled.lock().unwrap_or_else(|e| e.into_inner()).insert(d.name.clone());
             }
             report.clients_killed += 1;
             if let Ok(s) = TcpStream::connect(("127.0.0.1", sim.server.ports[r].tcp)).await {

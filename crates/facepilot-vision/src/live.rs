@@ -216,6 +216,9 @@ pub fn run_loop(
             s.probabilities = out.probabilities.clone();
         }
         // The emergency stop goes first, whatever the face says.
+        // Read before the press: a quit seen here comes with a STOP sent now or on an earlier
+        // frame, never a quit without one.
+        let quitting = opts.stop_button.as_ref().is_some_and(StopButton::quitting);
         let pressed = opts.stop_button.as_ref().is_some_and(StopButton::take);
         let estop = pressed.then_some(Event::EmergencyStop { captured_at_us: frame.captured_at_us });
         let mut why_stop = "FACE LOST";
@@ -276,7 +279,7 @@ pub fn run_loop(
             });
         }
         pipeline.frame_done();
-        if opts.stop_button.as_ref().is_some_and(StopButton::quitting) {
+        if quitting {
             break; // Ctrl-C: the STOP is out; the last acks are awaited below
         }
         while let Some(ev) = client.try_event() {

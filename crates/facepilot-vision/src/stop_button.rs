@@ -19,8 +19,9 @@ impl StopButton {
 
     /// Asks for a `STOP`, then the end of the session (Ctrl-C).
     pub fn quit(&self) {
-        self.quit.store(true, Ordering::SeqCst);
+        // Pressed before quitting is set: whoever sees the quit has a STOP to send, or sent it.
         self.press();
+        self.quit.store(true, Ordering::SeqCst);
     }
 
     /// Whether it was pressed since the last call (and clears it).

@@ -31,10 +31,29 @@ impl StopKeys {
                 }
             }
         });
+        // Registered here, before the loop starts: a handler registered only when its task is
+        // first polled leaves a window in which Ctrl-C kills the process without a STOP.
+        #[cfg(unix)]
+        {
+            let _entered = rt.enter();
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt()) {
+                Ok(mut interrupts) => {
+                    rt.spawn(async move {
+                        if interrupts.recv().await.is_some() {
+                            first_ctrl_c(&button);
+                        }
+                        if interrupts.recv().await.is_some() {
+                            std::process::exit(130);
+                        }
+                    });
+                }
+                Err(e) => eprintln!("warning: cannot watch Ctrl-C ({e}); the space bar still sends STOP"),
+            }
+        }
+        #[cfg(not(unix))]
         rt.spawn(async move {
             if tokio::signal::ctrl_c().await.is_ok() {
-                eprintln!("\nCtrl-C: sending STOP, then ending the session (Ctrl-C again: at once)");
-                button.quit();
+                first_ctrl_c(&button);
             }
             if tokio::signal::ctrl_c().await.is_ok() {
                 std::process::exit(130);
@@ -42,6 +61,12 @@ impl StopKeys {
         });
         keys
     }
+}
+
+/// The first Ctrl-C: `STOP`, then the end of the session.
+fn first_ctrl_c(button: &StopButton) {
+    eprintln!("\nCtrl-C: sending STOP, then ending the session (Ctrl-C again: at once)");
+    button.quit();
 }
 
 /// Switches a terminal on stdin to one key at a time without echo; the settings to restore.

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Installs what facepilot needs beyond the Rust toolchain, on Debian. Safe to run again.
-#   scripts/setup.sh            the core (nothing extra today beyond a C compiler and python3)
+#   scripts/setup.sh            the core: a C compiler, python3, and ffmpeg (`--source video:FILE`)
 #   scripts/setup.sh --bench    also ONNX Runtime + NumPy, for `facepilot bench model`'s anchor
 #   scripts/setup.sh --camera   also libclang-dev (and V4L headers) for `--features camera`
 #   scripts/setup.sh --view     also what the windows need to run here: X client libraries, the
@@ -10,10 +10,11 @@ need=()
 command -v cc >/dev/null || need+=(build-essential)
 command -v python3 >/dev/null || need+=(python3 python3-pip)
 command -v pkg-config >/dev/null || need+=(pkg-config)
+command -v ffmpeg >/dev/null || need+=(ffmpeg)
 if [ ${#need[@]} -gt 0 ]; then
   sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
   $sudo_cmd apt-get update
-  $sudo_cmd apt-get install -y "${need[@]}"
+  DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y "${need[@]}"
 fi
 if [ "${1:-}" = "--camera" ]; then
   sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"

@@ -1,6 +1,7 @@
 //! Frame sources behind one trait, each frame timestamped at capture: the synthetic actor (the
 //! embedded default, with ground truth), an image folder, a recorded session, a camera
-//! (feature `camera`). `--record FILE` writes what any source produced, `replay:FILE` plays it.
+//! (feature `camera`), a video file ([`crate::video`]). `--record FILE` writes what any source
+//! produced, `replay:FILE` plays it.
 
 use std::io::{BufReader, BufWriter};
 use std::path::{Path, PathBuf};
@@ -57,11 +58,14 @@ pub enum SourceError {
         /// What is wrong with it.
         message: String,
     },
-    /// Video files need a decoder this build does not have.
-    #[error(
-        "{0}: video decoding is not built into this facepilot; extract frames (e.g. `ffmpeg -i {0} DIR/%05d.png`) and use frames:DIR"
-    )]
-    NoVideo(PathBuf),
+    /// A video file ffmpeg cannot decode, or no ffmpeg.
+    #[error("{path}: {message}")]
+    Video {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
     /// No camera (or the camera feature is off).
     #[error("camera {index}: {message}")]
     Camera {
@@ -355,13 +359,7 @@ pub fn open(spec: &str, o: &SourceOptions) -> Result<Box<dyn FrameSource>, Sourc
         }
         "frames" if !arg.is_empty() => Ok(Box::new(FolderSource::open(Path::new(arg), o.folder_fps, o.pace)?)),
         "replay" if !arg.is_empty() => Ok(Box::new(ReplaySource::open(Path::new(arg), o.pace)?)),
-        "video" if !arg.is_empty() => {
-            let p = PathBuf::from(arg);
-            if !p.is_file() {
-                return Err(SourceError::Io { path: p, message: "no such file".into() });
-            }
-            Err(SourceError::NoVideo(p))
-        }
+        "video" if !arg.is_empty() => Ok(Box::new(crate::video::VideoSource::open(Path::new(arg), o.pace)?)),
         "camera" => {
             let index = if arg.is_empty() { 0 } else { arg.parse().map_err(|_| SourceError::Unknown(spec.into()))? };
             crate::camera::open(index)

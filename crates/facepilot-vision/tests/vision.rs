@@ -62,9 +62,7 @@ fn sources_name_what_is_wrong() {
     let empty = dir.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
     assert!(err(&format!("frames:{}", empty.display())).contains("no PNG or JPEG"));
-    let video = dir.path().join("clip.mp4");
-    std::fs::write(&video, b"not really").unwrap();
-    assert!(err(&format!("video:{}", video.display())).contains("frames:DIR"));
+    assert!(err("video:/no/such/clip.mp4").contains("/no/such/clip.mp4: no such file"));
     // A folder with a good frame, then a broken one: the first plays, the second is an error.
     let frames = dir.path().join("frames");
     std::fs::create_dir(&frames).unwrap();

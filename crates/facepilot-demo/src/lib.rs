@@ -4,8 +4,10 @@
 //! Layout, in the order of the demo's data: [`pilot`] (the synthetic user choosing the next
 //! gesture from the robot's state, on the course the simulator lays out), [`score`] (the real-time
 //! loop's session log against the actor's ground truth: executed, missed, false commands,
-//! latencies), [`stats`] (percentiles, for the summary and the benchmarks).
+//! latencies), [`labelled`] (a labelled recording, a real video say, scored frame by frame and by
+//! event), [`stats`] (percentiles, for the summary and the benchmarks).
 
+pub mod labelled;
 pub mod pilot;
 pub mod score;
 pub mod stats;

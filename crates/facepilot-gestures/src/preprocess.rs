@@ -24,6 +24,12 @@ impl Square {
         let side = w.min(h) as f32;
         Self { x: (w as f32 - side) / 2.0, y: (h as f32 - side) / 2.0, side }
     }
+
+    /// The smallest centred square holding a whole `w`×`h` frame (letterboxed).
+    pub fn around(w: usize, h: usize) -> Self {
+        let side = w.max(h) as f32;
+        Self { x: (w as f32 - side) / 2.0, y: (h as f32 - side) / 2.0, side }
+    }
 }
 
 /// Crops `region` out of an interleaved RGB `w`×`h` frame and resizes it to `size`×`size`

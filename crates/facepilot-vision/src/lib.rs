@@ -9,10 +9,12 @@
 //! window shows), [`stop_button`] (the emergency stop that does not depend on the face),
 //! [`trace`] (per-frame probabilities as CSV, for tuning a profile).
 
+pub mod blazeface;
 pub mod calibrate;
 pub mod camera;
 pub mod events;
 pub mod face;
+pub mod labels;
 pub mod live;
 pub mod monitor;
 pub mod pipeline;

@@ -197,24 +197,6 @@ pub fn run_loop(
             }
             log.calibration = Some(changes.clone());
         }
-        log.processing_us.push(out.processing_us);
-        log.background_us += out.background_us;
-        if let Some(t) = trace.as_mut() {
-            t.write(&frame, &out)?;
-        }
-        if let Some(m) = &opts.monitor {
-            let mut s = m.lock();
-            let live =
-                LiveFrame { index: frame.index, width: frame.width, height: frame.height, rgb: frame.rgb.clone() };
-            s.on_frame(live, frame.captured_at_us, out.processing_us);
-            s.face = out.face;
-            s.face_lost = out.face.is_none();
-            s.calibrating = out.calibrating;
-            if out.calibrated.is_some() {
-                s.thresholds = pipeline.thresholds().to_vec();
-            }
-            s.probabilities = out.probabilities.clone();
-        }
         // The emergency stop goes first, whatever the face says.
         // Read before the press: a quit seen here comes with a STOP sent now or on an earlier
         // frame, never a quit without one.
@@ -278,7 +260,28 @@ pub fn run_loop(
                 sent_at_us,
             });
         }
-        pipeline.frame_done();
+        // The frame's commands are out: the rest of its work (the detector's look, when the
+        // frame was cropped where the face had been) and what shows it.
+        let mut out = out;
+        pipeline.frame_done(&frame, &mut out);
+        log.processing_us.push(out.processing_us);
+        log.background_us += out.background_us;
+        if let Some(t) = trace.as_mut() {
+            t.write(&frame, &out)?;
+        }
+        if let Some(m) = &opts.monitor {
+            let mut s = m.lock();
+            let live =
+                LiveFrame { index: frame.index, width: frame.width, height: frame.height, rgb: frame.rgb.clone() };
+            s.on_frame(live, frame.captured_at_us, out.processing_us);
+            s.face = out.face;
+            s.face_lost = out.face.is_none();
+            s.calibrating = out.calibrating;
+            if out.calibrated.is_some() {
+                s.thresholds = pipeline.thresholds().to_vec();
+            }
+            s.probabilities = out.probabilities.clone();
+        }
         if quitting {
             break; // Ctrl-C: the STOP is out; the last acks are awaited below
         }

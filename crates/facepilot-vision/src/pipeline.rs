@@ -1,27 +1,28 @@
-//! One frame through the whole recognizer: face (detector every few frames, tracker between),
-//! crop, streaming recognizer, event stage.
+//! One frame through the whole recognizer: face (BlazeFace and the tracked face, or the
+//! synthetic frames' truth), crop, streaming recognizer, event stage.
 
 use std::time::Instant;
 
 use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
 
+use facepilot_gestures::Square;
+
+use crate::blazeface::Detection;
 use crate::calibrate::{Adjustment, Calibration};
 use crate::events::{Event, EventEngine};
-use crate::face::CROP_PER_BOX;
-use crate::face::{FaceBox, FaceDetector, Tracker, face_crop};
+use crate::face::{FaceBox, FaceFinder, face_crop};
 use crate::source::Frame;
 use crate::stream::StreamingRecognizer;
 
 /// Where the face box comes from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum FaceMode {
-    /// The SeetaFace detector every `every` frames (every frame while no face is tracked).
-    Detector {
-        /// Frames between detections.
-        every: u64,
-    },
-    /// The source's ground truth (synthetic frames); falls back to the detector without it.
+    /// The face front end ([`crate::face`]): BlazeFace on every frame, the tracked face, the
+    /// crop from its eyes and mouth. What a camera user gets.
+    Detector,
+    /// The source's ground truth (synthetic frames: the crop their training frames have);
+    /// falls back to the detector without it.
     Truth,
 }
 
@@ -32,10 +33,10 @@ pub struct FrameOutput {
     pub index: u64,
     /// Capture time, µs.
     pub captured_at_us: u64,
-    /// The tracked face.
+    /// The model's crop around the tracked face (`None`: no face in this frame, or lost).
     pub face: Option<FaceBox>,
-    /// Whether the detector ran on this frame, and what it found.
-    pub detection: Option<Option<FaceBox>>,
+    /// What the detector found of the tracked face (`None` with the true face box too).
+    pub detection: Option<Detection>,
     /// Class probabilities of the window ending here.
     pub probabilities: Option<Vec<f32>>,
     /// Events the frame caused.
@@ -55,9 +56,15 @@ pub struct FrameOutput {
 
 /// The recognizer as a whole.
 pub struct Pipeline {
-    detector: FaceDetector,
+    finder: FaceFinder,
     mode: FaceMode,
-    tracker: Tracker,
+    /// With the true face box: the last frame that had one.
+    truth_seen_us: Option<u64>,
+    /// The last frame was cropped where the face had been, its detection left to
+    /// [`Pipeline::frame_done`].
+    awaiting_detection: bool,
+    /// The caller calls [`Pipeline::frame_done`] after each frame (so detection can wait).
+    done_after_frames: bool,
     recognizer: StreamingRecognizer,
     events: EventEngine,
     classes: Vec<String>,
@@ -70,9 +77,11 @@ impl Pipeline {
     pub fn new(config: GbaConfig, net: &Gba, profile: &Profile, mode: FaceMode) -> Result<Self, String> {
         let classes = config.classes();
         Ok(Self {
-            detector: FaceDetector::new()?,
+            finder: FaceFinder::new(profile.events.face_lost_ms)?,
             mode,
-            tracker: Tracker::default(),
+            truth_seen_us: None,
+            awaiting_detection: false,
+            done_after_frames: false,
             events: EventEngine::new(profile, &classes),
             recognizer: StreamingRecognizer::new(config, net),
             classes,
@@ -104,11 +113,22 @@ impl Pipeline {
         self.events.thresholds()
     }
 
-    /// Lets the recognizer's background work on the last frame start (the extra views, with
-    /// `flip_average` or `zoom_view`): call it once the frame's commands are sent, so that it does
-    /// not delay them.
-    pub fn frame_done(&mut self) {
+    /// Finishes the last frame once its commands are sent, so that this does not delay them:
+    /// the detector's look at it, when [`Pipeline::process`] cropped it where the face had
+    /// been (a frame where the face turns out to be gone then loses its face in `out`), and the
+    /// recognizer's background work (the extra views, with `flip_average` or `zoom_view`).
+    pub fn frame_done(&mut self, f: &Frame, out: &mut FrameOutput) {
+        let t0 = Instant::now();
+        self.done_after_frames = true;
+        if std::mem::take(&mut self.awaiting_detection) {
+            let found = self.finder.find(&f.rgb, f.width, f.height, f.captured_at_us);
+            out.detection = found.map(|d| d.detection);
+            if found.is_none() {
+                out.face = None;
+            }
+        }
         self.recognizer.flush();
+        out.processing_us += t0.elapsed().as_micros() as u64;
     }
 
     /// Runs one frame.
@@ -116,33 +136,41 @@ impl Pipeline {
         let t0 = Instant::now();
         let t = f.captured_at_us;
         let mut detection = None;
-        let truth = match (self.mode, &f.truth) {
-            (FaceMode::Truth, Some(tr)) => Some(FaceBox::square(tr.face.0, tr.face.1, tr.face.2 / CROP_PER_BOX)),
-            _ => None,
-        };
-        if let Some(b) = truth {
-            self.tracker.update(Some(b), t);
-        } else {
-            let every = match self.mode {
-                FaceMode::Detector { every } => every.max(1),
-                FaceMode::Truth => 1,
-            };
-            let tracked = !self.tracker.lost(t, 100);
-            if !tracked || f.index.is_multiple_of(every) {
-                let found = self.detector.detect(&f.rgb, f.width, f.height).into_iter().next();
-                self.tracker.update(found, t);
-                detection = Some(found);
+        let crop = match (self.mode, &f.truth) {
+            (FaceMode::Truth, Some(tr)) => {
+                self.truth_seen_us = Some(t);
+                let (cx, cy, side) = tr.face;
+                Some(Square { x: cx - side / 2.0, y: cy - side / 2.0, side })
             }
-        }
-        let mut events: Vec<Event> = self.events.on_face(self.tracker.last_seen_us, t).into_iter().collect();
-        let face = if self.events.face_is_lost() { None } else { self.tracker.face() };
+            _ => {
+                // A caller that skipped `frame_done` gets the detector first from now on.
+                self.done_after_frames &= !std::mem::take(&mut self.awaiting_detection);
+                match self.finder.following().filter(|_| self.done_after_frames) {
+                    Some(crop) => {
+                        self.awaiting_detection = true;
+                        Some(crop)
+                    }
+                    None => {
+                        let found = self.finder.find(&f.rgb, f.width, f.height, t);
+                        detection = found.map(|d| d.detection);
+                        found.map(|d| d.crop)
+                    }
+                }
+            }
+        };
+        let last_seen = if self.truth_seen_us.is_some() { self.truth_seen_us } else { self.finder.last_seen_us() };
+        let mut events: Vec<Event> = self.events.on_face(last_seen, t).into_iter().collect();
+        // No face in this frame: nothing goes to the recognizer (its window waits); once the
+        // face counts as lost, the window starts again.
+        let crop = if self.events.face_is_lost() { None } else { crop };
+        let face = crop.map(FaceBox::of);
         let mut probabilities = None;
         let mut crop_out = None;
         let mut calibrated = None;
-        match face {
-            Some(b) => {
+        match crop {
+            Some(square) => {
                 let size = self.recognizer.config().image_size;
-                let crop = face_crop(&f.rgb, f.width, f.height, &b, size);
+                let crop = face_crop(&f.rgb, f.width, f.height, square, size);
                 probabilities = self.recognizer.push(&crop);
                 match (&probabilities, self.calibration.as_mut()) {
                     (Some(p), Some(c)) => {
@@ -161,7 +189,8 @@ impl Pipeline {
                     crop_out = Some(crop);
                 }
             }
-            None => self.recognizer.reset(),
+            None if self.events.face_is_lost() => self.recognizer.reset(),
+            None => {}
         }
         let background_us = if face.is_some() { self.recognizer.background_us() } else { 0 };
         FrameOutput {

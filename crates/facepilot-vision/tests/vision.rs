@@ -1,8 +1,6 @@
 //! The detector on a real photograph, the sources' errors, recordings, and the streaming
 //! recognizer against the batch network.
 
-use std::path::Path;
-
 use facepilot_data::actor::Script;
 use facepilot_model::engine::FastGba;
 use facepilot_model::infer::{cpu, softmax_row, values};
@@ -10,26 +8,6 @@ use facepilot_model::{Gba, GbaConfig};
 use facepilot_vision::source::{self, FrameSource, Recorder, ReplaySource, SyntheticSource};
 use facepilot_vision::stream::StreamingRecognizer;
 use facepilot_vision::{Pace, SourceError, SourceOptions};
-
-#[test]
-fn the_detector_finds_the_faces_in_a_real_photograph() {
-    // rustface's own test photo (a group of people), shipped with the crate.
-    let img = image::open(
-        Path::new(&std::env::var_os("CARGO_MANIFEST_DIR").unwrap_or(env!("CARGO_MANIFEST_DIR").into()))
-            .join("tests/data/seetaface_test.png"),
-    )
-    .unwrap()
-    .to_rgb8();
-    let mut d = facepilot_vision::face::FaceDetector::new().unwrap();
-    d.max_side = 4000; // the faces are small: detect at full resolution
-    let faces = d.detect(img.as_raw(), img.width() as usize, img.height() as usize);
-    assert!(faces.len() >= 20, "found {} faces", faces.len());
-    for f in &faces {
-        assert!(f.w > 10.0 && f.x >= -5.0 && f.x + f.w <= img.width() as f32 + 5.0);
-    }
-    // Nothing in a blank frame.
-    assert!(d.detect(&vec![128u8; 200 * 200 * 3], 200, 200).is_empty());
-}
 
 #[test]
 fn the_synthetic_actor_keeps_a_neutral_face_for_the_rest_it_is_given() {

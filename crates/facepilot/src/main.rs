@@ -26,6 +26,9 @@ enum Command {
     Train(cmd::train::TrainArgs),
     /// Evaluate a model on a data folder: accuracy, per-class table, confusion matrix, curves.
     Eval(cmd::eval::EvalArgs),
+    /// Score a labelled recording (a real video): face found, commands right, wrong and
+    /// unintended, face-lost delay.
+    EvalVideo(cmd::eval_video::EvalVideoArgs),
     /// Benchmarks: the model, the command link, the simulator.
     Bench(cmd::bench::BenchArgs),
     /// The robot simulator, one TCP (and UDP) port per robot.
@@ -55,6 +58,7 @@ fn main() -> std::process::ExitCode {
         Command::Gen(a) => cmd::generate::run(a),
         Command::Train(a) => cmd::train::run(a),
         Command::Eval(a) => cmd::eval::run(a),
+        Command::EvalVideo(a) => cmd::eval_video::run(a),
         Command::Sim(a) => cmd::sim::run(a),
         Command::Send(a) => cmd::send::run(a),
         Command::Control(a) => cmd::control::run(a),

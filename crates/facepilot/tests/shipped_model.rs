@@ -209,13 +209,15 @@ fn demo_summary(subject: &str, extra: &[&str]) -> serde_json::Value {
 /// calibration on its resting face switch that gesture off for the session, and the false
 /// commands stop while the other gestures still work. (A model that no longer misreads this
 /// face fails the first assertion: then pick another face that does, from the live runs in
-/// models/README.md, or drop that assertion.)
+/// models/README.md, or drop that assertion.) On the true face box, the framing this was
+/// measured with: through the face front end the calibrated run still gives a false
+/// `puff_cheeks` now and then, which personal enrollment (issue #22) is for.
 #[test]
 fn calibrating_on_a_face_that_reads_as_a_gesture_at_rest_stops_its_false_commands() {
-    let plain = demo_summary("80001", &["--calibrate", "0"]);
+    let plain = demo_summary("80001", &["--calibrate", "0", "--face", "truth"]);
     assert!(plain["false_commands"].as_u64().unwrap() > 0, "80001 no longer fires at rest: {plain}");
     assert!(plain["calibration"].is_null());
-    let calibrated = demo_summary("80001", &[]); // the default: 5 s
+    let calibrated = demo_summary("80001", &["--face", "truth"]); // the default: 5 s
     assert_eq!(calibrated["false_commands"].as_u64().unwrap(), 0, "{calibrated}");
     let changes = calibrated["calibration"].as_array().expect("the summary says what calibration changed");
     assert!(changes.iter().any(|c| c["gesture"] == "puff_cheeks"), "{changes:?}");

@@ -92,10 +92,9 @@ impl Conv {
 }
 
 /// `out[cout, n] = W[cout, cin] · x[cin, n] + b` (then ReLU), by gemm on one thread.
-fn pointwise(x: &[f32], n: usize, cin: usize, weight: &[f32], bias: &[f32], relu_after: bool, out: &mut [f32]) {
+pub fn pointwise(x: &[f32], n: usize, cin: usize, weight: &[f32], bias: &[f32], relu_after: bool, out: &mut [f32]) {
     let cout = bias.len();
-    debug_assert_eq!(weight.len(), cout * cin);
-    debug_assert_eq!(x.len(), cin * n);
+    assert!(weight.len() == cout * cin && x.len() == cin * n && out.len() == cout * n, "pointwise: shapes");
     for (row, &b) in out.chunks_exact_mut(n).zip(bias) {
         row.fill(b);
     }

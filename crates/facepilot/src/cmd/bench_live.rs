@@ -13,7 +13,7 @@ use facepilot_model::infer::cpu;
 use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
 use facepilot_train::step::descend;
-use facepilot_vision::face::{CROP_PER_BOX, FaceBox, FaceDetector};
+use facepilot_vision::face::{FaceBox, FaceFinder};
 use facepilot_vision::source::SyntheticSource;
 use facepilot_vision::{FaceMode, FrameSource, Pace, Pipeline};
 use serde_json::json;
@@ -58,9 +58,7 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
     let profile = Profile::default();
     let script = Script::random(b.frames as f32 / 30.0, 3);
     let mut rows = Vec::new();
-    for (name, mode) in
-        [("true face box", FaceMode::Truth), ("detector every 3rd frame", FaceMode::Detector { every: 3 })]
-    {
+    for (name, mode) in [("true face box", FaceMode::Truth), ("face front end (BlazeFace)", FaceMode::Detector)] {
         let mut p = Pipeline::new(config.clone(), &net, &profile, mode).map_err(anyhow::Error::msg)?;
         let mut src = SyntheticSource::new(90_010, 5, &script, b.frames as f32 / 30.0, 160, Pace::Fast);
         let (mut render, mut proc, mut background_us) = (Vec::new(), Vec::new(), 0u64);
@@ -69,8 +67,8 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
             let r0 = Instant::now();
             let Some(f) = src.next_frame()? else { break };
             render.push(r0.elapsed().as_secs_f64() * 1e3);
-            let out = p.process(&f);
-            p.frame_done();
+            let mut out = p.process(&f);
+            p.frame_done(&f, &mut out);
             proc.push(out.processing_us as f64 / 1e3);
             background_us += out.background_us;
         }
@@ -128,46 +126,57 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
     Ok(())
 }
 
-/// The detector on the synthetic actor: how often it finds the face, and the IoU of its box
-/// (as the crop the model takes) with the true crop.
+/// The face front end on the synthetic actor, frame after frame as a camera gives them: how
+/// often it finds the face, how well its crop matches the true (training) crop, what it costs.
 pub fn detector(b: DetectorBench, common: &Common) -> Result<()> {
-    let mut d = FaceDetector::new().map_err(anyhow::Error::msg)?;
-    let (mut found, mut n, mut ious, mut ms) = (0usize, 0usize, Vec::new(), Vec::new());
+    let mut finder = FaceFinder::new(300).map_err(anyhow::Error::msg)?;
+    let (mut found, mut n, mut ious, mut centre, mut scale, mut ms, mut views) =
+        (0usize, 0usize, Vec::new(), Vec::new(), Vec::new(), Vec::new(), 0u64);
     for s in 0..b.subjects {
-        let actor = Actor::new(90_100 + s, 1, &Script::random(20.0, s));
-        for t in (0..600).step_by(10) {
+        let actor = Actor::new(90_100 + s, 1, &Script::random(10.0, s));
+        finder.reset();
+        for t in 0..300 {
             let (rgb, truth) = actor.frame(t, b.size);
             let t0 = Instant::now();
-            let faces = d.detect(&rgb, b.size, b.size);
+            let got = finder.find(&rgb, b.size, b.size, t * 33_333);
             ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            views += u64::from(finder.views);
             n += 1;
-            if let Some(f) = faces.first() {
+            if let Some(f) = got {
                 found += 1;
-                let c = f.crop();
-                let crop = FaceBox { x: c.x, y: c.y, w: c.side, h: c.side, score: 0.0 };
                 let (cx, cy, side) = truth.face;
-                ious.push(crop.iou(&FaceBox::square(cx, cy, side)) as f64);
+                ious.push(FaceBox::of(f.crop).iou(&FaceBox::square(cx, cy, side)) as f64);
+                let (fx, fy) = (f.crop.x + f.crop.side / 2.0, f.crop.y + f.crop.side / 2.0);
+                centre.push((((fx - cx).powi(2) + (fy - cy).powi(2)).sqrt() / side) as f64);
+                scale.push((f.crop.side / side - 1.0).abs() as f64);
             }
         }
     }
-    let (ious, ms) = (sorted(ious), sorted(ms));
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let (ious, ms_sorted) = (sorted(ious), sorted(ms.clone()));
     let v = json!({
         "frames": n, "found": found, "found_rate": found as f64 / n as f64,
-        "iou_mean": ious.iter().sum::<f64>() / ious.len().max(1) as f64, "iou_p10": percentile(&ious, 0.1),
-        "ms_p50": percentile(&ms, 0.5), "ms_p99": percentile(&ms, 0.99), "size": b.size, "crop_per_box": CROP_PER_BOX,
+        "iou_mean": mean(&ious), "iou_p10": percentile(&ious, 0.1),
+        "centre_error_mean": mean(&centre), "scale_error_mean": mean(&scale),
+        "ms_mean": mean(&ms), "ms_p50": percentile(&ms_sorted, 0.5), "ms_p99": percentile(&ms_sorted, 0.99),
+        "views_per_frame": views as f64 / n.max(1) as f64, "size": b.size,
     });
     if common.json {
         println!("{v}");
     } else {
         println!(
-            "SeetaFace on {n} synthetic {}² frames ({} subjects): found {:.1}%, crop IoU mean {:.3} (10th pct {:.3}); {:.2} ms p50, {:.2} ms p99 per detection",
+            "face front end on {n} synthetic {}² frames ({} subjects, 10 s each): found {:.1}%, crop IoU with the true crop mean {:.3} (10th pct {:.3}), centre off by {:.1}% and side by {:.1}% of the side; {:.2} ms mean, {:.2} ms p50, {:.2} ms p99 a frame (detector and alignment, {:.2} detector runs a frame)",
             b.size,
             b.subjects,
             100.0 * v["found_rate"].as_f64().unwrap_or(0.0),
             v["iou_mean"].as_f64().unwrap_or(0.0),
             v["iou_p10"].as_f64().unwrap_or(0.0),
+            100.0 * v["centre_error_mean"].as_f64().unwrap_or(0.0),
+            100.0 * v["scale_error_mean"].as_f64().unwrap_or(0.0),
+            v["ms_mean"].as_f64().unwrap_or(0.0),
             v["ms_p50"].as_f64().unwrap_or(0.0),
-            v["ms_p99"].as_f64().unwrap_or(0.0)
+            v["ms_p99"].as_f64().unwrap_or(0.0),
+            v["views_per_frame"].as_f64().unwrap_or(0.0),
         );
     }
     Ok(())

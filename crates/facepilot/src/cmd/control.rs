@@ -213,7 +213,7 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
         ..SourceOptions::default()
     };
     let mut source = facepilot_vision::source::open(spec, &opts).with_context(|| format!("opening {spec}"))?;
-    let mode = if a.true_face { FaceMode::Truth } else { FaceMode::Detector { every: 3 } };
+    let mode = if a.true_face { FaceMode::Truth } else { FaceMode::Detector };
     let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
     eprintln!("{} → {} (model {})", source.describe(), a.connect, a.model.display());
     if a.calibrate > 0.0 {

@@ -23,9 +23,10 @@ use super::window::WindowArgs;
 /// Which face boxes the recognizer uses.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum FaceArg {
-    /// The SeetaFace detector (every --detect-every frames) and the tracker.
+    /// The face front end a camera user gets: BlazeFace on every frame, the tracked face, the
+    /// crop from its eyes and mouth.
     Detector,
-    /// The synthetic frames' true face box (the detector misses rolled heads; see README).
+    /// The synthetic frames' true face box (for tests that need the exact training framing).
     Truth,
 }
 
@@ -59,11 +60,8 @@ pub struct DemoArgs {
     #[arg(long, value_name = "SECONDS", default_value_t = 5.0, value_parser = super::seconds, allow_negative_numbers = true)]
     calibrate: f64,
     /// Face boxes from the detector or the synthetic ground truth.
-    #[arg(long, value_enum, default_value_t = FaceArg::Truth)]
+    #[arg(long, value_enum, default_value_t = FaceArg::Detector)]
     face: FaceArg,
-    /// Frames between two detections.
-    #[arg(long, default_value_t = 3)]
-    detect_every: u64,
     /// The actor's subject id (ids ≥ 90000 are never used for training).
     #[arg(long, default_value_t = 90_002)]
     subject: u64,
@@ -132,7 +130,7 @@ fn drive(
         None => Profile::default(),
     };
     let mode = match a.face {
-        FaceArg::Detector => FaceMode::Detector { every: a.detect_every },
+        FaceArg::Detector => FaceMode::Detector,
         FaceArg::Truth => FaceMode::Truth,
     };
     let calibration_s = facepilot_vision::calibrate::lead_s(a.calibrate, config.window_span());

@@ -6,6 +6,7 @@ pub mod bench_live;
 pub mod control;
 pub mod demo;
 pub mod eval;
+pub mod eval_video;
 pub mod generate;
 pub mod info;
 pub mod predict;

@@ -1,0 +1,102 @@
+//! `facepilot eval-video --video FILE --labels FILE`: a labelled recording through the whole
+//! recognizer (face front end, streaming model, events, bindings), as fast as it decodes but on
+//! the recording's own clock, scored frame by frame and by event (`facepilot_demo::labelled`).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use facepilot_demo::labelled::{EventRecord, FrameRecord, RecordingScore, score};
+use facepilot_model::infer::argmax;
+use facepilot_protocol::bindings::Profile;
+use facepilot_vision::labels::Labels;
+use facepilot_vision::{Event, FaceMode, Pace, Pipeline, SourceOptions};
+
+/// Arguments of `facepilot eval-video`.
+#[derive(Args, Debug)]
+pub struct EvalVideoArgs {
+    /// The recording: a video file (anything ffmpeg reads).
+    #[arg(long, conflicts_with = "source", required_unless_present = "source")]
+    video: Option<PathBuf>,
+    /// Or any frame source (frames:DIR, replay:FILE, video:FILE, synthetic[:SUBJECT]).
+    #[arg(long)]
+    source: Option<String>,
+    /// Its labels: `start_s end_s label` lines (a class, `other` or `none`), `#` comments.
+    #[arg(long)]
+    labels: PathBuf,
+    /// The model folder.
+    #[arg(long, default_value = "models/default")]
+    model: PathBuf,
+    /// A bindings profile (TOML); default: DESIGN §2.
+    #[arg(long)]
+    profile: Option<PathBuf>,
+    /// Seconds of calibration on the resting face first, as `control` does (0: none).
+    #[arg(long, value_name = "SECONDS", default_value_t = 5.0, value_parser = super::seconds, allow_negative_numbers = true)]
+    calibrate: f64,
+    /// Write every frame's probabilities and events here (CSV).
+    #[arg(long)]
+    trace: Option<PathBuf>,
+    /// Print the score as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Plays, recognises and scores; the score for callers that want it.
+pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
+    facepilot_model::infer::set_threads(1);
+    let (config, net) = facepilot_model::folder::load(&a.model)?;
+    let profile = match &a.profile {
+        Some(p) => Profile::load(p).with_context(|| format!("loading {}", p.display()))?,
+        None => Profile::default(),
+    };
+    let classes = config.classes();
+    let labels = Labels::read(&a.labels, &classes)?;
+    let spec = match (&a.video, &a.source) {
+        (Some(v), _) => format!("video:{}", v.display()),
+        (None, Some(s)) => s.clone(),
+        (None, None) => anyhow::bail!("give --video FILE or --source SPEC"),
+    };
+    let opts = SourceOptions { pace: Pace::Fast, seconds: labels.end_s() as f32, ..SourceOptions::default() };
+    let mut source = facepilot_vision::source::open(&spec, &opts).with_context(|| format!("opening {spec}"))?;
+    let mut pipeline =
+        Pipeline::new(config, &net, &profile, FaceMode::Detector).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
+    let mut trace = match &a.trace {
+        Some(p) => Some(facepilot_vision::trace::Trace::create(p, &classes)?),
+        None => None,
+    };
+    let (mut frames, mut events, mut first) = (Vec::new(), Vec::new(), None);
+    while let Some(f) = source.next_frame()? {
+        let mut out = pipeline.process(&f);
+        pipeline.frame_done(&f, &mut out);
+        let t_s = f.captured_at_us.saturating_sub(*first.get_or_insert(f.captured_at_us)) as f64 / 1e6;
+        if let Some(t) = trace.as_mut() {
+            t.write(&f, &out)?;
+        }
+        let top = out.probabilities.as_ref().map(|p| classes[argmax(p)].clone());
+        frames.push(FrameRecord { t_s, face: out.face.is_some(), top });
+        for e in &out.events {
+            match e {
+                Event::Gesture { gesture, command: Some(c), .. } => {
+                    events.push(EventRecord::Command { t_s, gesture: gesture.clone(), command: c.to_string() });
+                }
+                Event::FaceLost { .. } => events.push(EventRecord::FaceLost { t_s }),
+                _ => {}
+            }
+        }
+    }
+    if let Some(t) = trace.as_mut() {
+        t.flush()?;
+    }
+    Ok(score(&labels, &frames, &events))
+}
+
+/// Runs `facepilot eval-video`.
+pub fn run(a: EvalVideoArgs) -> Result<()> {
+    let s = evaluate(&a)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        print!("{}", s.text());
+    }
+    Ok(())
+}

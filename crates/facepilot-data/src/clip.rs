@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::face::{Expression, Identity};
+use crate::face::{Expression, Hand, Identity};
 use crate::render::{Lighting, Scene};
 use crate::rng::Rng;
 use facepilot_gestures::CLASSES;
@@ -80,6 +80,14 @@ struct Neutral {
     talk: f32,
     talk_rate: f32,
     drift: (f32, f32, f32, f32),
+    /// A hand held over the mouth and nose (some resting clips), drifting a little.
+    hand: Option<Hand>,
+    /// How far a smile opens into a laugh (some smile clips): the jaw drops and both rows of
+    /// teeth show, as in a real broad smile.
+    laugh: f32,
+    /// Distress (some resting clips): eyes squeezed shut, brows drawn down, mouth corners down,
+    /// as in crying; unlike a frown, the eyes are shut. 0 for none.
+    distress: f32,
 }
 
 /// Frames a gesture typically lasts at full intensity: a blink is brief (~100 ms), a wink is
@@ -116,7 +124,29 @@ impl ClipSpec {
                 r.range(0.0, std::f32::consts::TAU),
                 r.range(0.0, std::f32::consts::TAU),
             ),
+            hand: None,
+            laugh: 0.0,
+            distress: 0.0,
         };
+        // Drawn after everything above, so that the rest of each clip stays as it was.
+        let mut behaviour = behaviour;
+        if name == "neutral" && r.chance(0.3) {
+            let skin = scene.identity.skin;
+            let k = r.range(0.85, 1.15);
+            behaviour.hand = Some(Hand {
+                u: r.range(-0.25, 0.25),
+                v: r.range(0.45, 0.85),
+                angle: r.range(-0.7, 0.7),
+                size: r.range(0.7, 1.0),
+                tone: skin.map(|c| (c * k).min(1.0)),
+            });
+        }
+        if name == "smile" && r.chance(0.5) {
+            behaviour.laugh = r.range(0.3, 0.8);
+        }
+        if name == "neutral" && r.chance(0.2) {
+            behaviour.distress = r.range(0.5, 1.0);
+        }
         let lighting = scene.lighting;
         Self { class, subject, frames, timing, condition: lighting.condition(), lighting, scene, seed, behaviour }
     }
@@ -143,6 +173,21 @@ impl ClipSpec {
                 }
             }
             name => apply_gesture(&mut e, name, g, if self.subject.is_multiple_of(2) { 1.0 } else { -1.0 }),
+        }
+        if let Some(h) = b.hand {
+            e.hand =
+                Some(Hand { u: h.u + 0.03 * (tf * 0.08 + b.drift.2).sin(), v: h.v + 0.03 * (tf * 0.06).sin(), ..h });
+        }
+        if b.distress > 0.0 {
+            // Waves of it over the clip, never quite letting go.
+            let k = b.distress * (0.75 + 0.25 * (tf * 0.15 + b.drift.3).sin());
+            e.eye_open = [1.0 - 0.85 * k, 1.0 - 0.85 * k];
+            e.brow_lower = 0.7 * k;
+            e.smile = -0.5 * k;
+        }
+        if b.laugh > 0.0 {
+            e.mouth_open = b.laugh * g;
+            e.cheek_raise = [0.6 * g, 0.6 * g];
         }
         e
     }

@@ -159,6 +159,24 @@ pub struct Expression {
     pub yaw: f32,
     /// Nod.
     pub pitch: f32,
+    /// A hand held over the face (a resting face's, e.g. over the mouth while crying).
+    pub hand: Option<Hand>,
+}
+
+/// A hand in front of the face, in face coordinates: the palm's centre, the fingers' direction
+/// (radians from straight up), its size (palm to fingertips, face half heights) and its skin.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Hand {
+    /// Palm centre, face coordinates.
+    pub u: f32,
+    /// See [`Hand::u`].
+    pub v: f32,
+    /// Fingers' direction, radians from up (positive: towards image-right).
+    pub angle: f32,
+    /// Palm to fingertips, face half heights.
+    pub size: f32,
+    /// Skin colour, linear RGB.
+    pub tone: [f32; 3],
 }
 
 impl Expression {

@@ -4,6 +4,7 @@
 //! Layout: this file (the clip's scene: lighting, background, clutter; a frame's pixels, noise
 //! and blur), [`shade`] (the face's surface at a point: outline, features, beard, shading).
 
+mod hand;
 mod shade;
 
 use serde::Serialize;
@@ -150,7 +151,8 @@ impl Scene {
                     // Face coordinates: origin at the face centre, unit = face half height.
                     let (dx, dy) = ((x - cx) / self.scale, (y - cy) / self.scale);
                     let (u, v) = (dx * cs - dy * sn, dx * sn + dy * cs);
-                    let c = self.shade(u, v, e).unwrap_or_else(|| self.background_at(x, y));
+                    let hand = e.hand.and_then(|h| self.hand(&h, u, v));
+                    let c = hand.or_else(|| self.shade(u, v, e)).unwrap_or_else(|| self.background_at(x, y));
                     for k in 0..3 {
                         acc[k] += c[k] * 0.25;
                     }

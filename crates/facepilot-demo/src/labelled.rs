@@ -230,7 +230,10 @@ impl RecordingScore {
             "span            label        frames  face   top = label  most often        first right / face lost\n",
         );
         for sp in &self.spans {
-            let top = sp.top_class.as_ref().map_or("—".to_string(), |(c, f)| format!("{c} {:.0}%", 100.0 * f));
+            let top = match &sp.top_class {
+                Some((c, f)) if sp.label != "none" => format!("{c} {:.0}%", 100.0 * f),
+                _ => "—".to_string(),
+            };
             let when = match (sp.latency_s, sp.face_lost_s) {
                 (Some(l), _) => format!("after {:.2} s", l),
                 (None, Some(f)) if f.is_finite() => format!("STOP after {:.0} ms", f * 1e3),

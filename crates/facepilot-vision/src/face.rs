@@ -7,7 +7,7 @@
 //!   not there, at the whole frame. With no face tracked, the whole frame.
 //! - **Which face.** The tracked one, as long as it was seen within `takeover_ms` (the face-lost
 //!   time): another face in view takes over only once it is lost. A new track takes the largest
-//!   face (the person nearest the camera).
+//!   face (the person nearest the camera) that the detector is surer of ([`START_SCORE`]).
 //! - **No face, no box.** A frame where the tracked face is not found has no face; nothing is
 //!   carried over, so the face-lost rule counts from the first frame without one.
 //! - **Off the critical path.** While the face was in the last frame, the pipeline crops the
@@ -76,6 +76,12 @@ pub const SIDE_PER_BOX: f32 = 1.47;
 /// How far below the eyes' midpoint the crop's centre sits (fraction of its side, along the
 /// face's own vertical: it turns with the head's roll).
 pub const CENTRE_BELOW_EYES: f32 = 0.082;
+
+/// The detector's score a face needs to start a track (one already tracked needs only the
+/// detector's own 0.5): on 24 people-free photographs (scikit-image's data images) the whole
+/// frame's best false face scored 0.56, while real faces score 0.79 or more once tracked and
+/// 0.6–0.95 in a whole frame.
+pub const START_SCORE: f32 = 0.65;
 
 /// The crop a detection calls for, before smoothing: centre and side.
 pub fn aligned(d: &Detection) -> (f32, f32, f32) {
@@ -172,7 +178,9 @@ impl FaceFinder {
             None => {
                 self.views += 1;
                 let all = self.detector.detect(rgb, w, h, Square::around(w, h));
-                all.into_iter().max_by(|a, b| (a.face.w * a.face.h).total_cmp(&(b.face.w * b.face.h)))
+                all.into_iter()
+                    .filter(|d| d.face.score >= START_SCORE)
+                    .max_by(|a, b| (a.face.w * a.face.h).total_cmp(&(b.face.w * b.face.h)))
             }
         };
         let d = hit?;

@@ -120,6 +120,8 @@ impl Pipeline {
     pub fn frame_done(&mut self, f: &Frame, out: &mut FrameOutput) {
         let t0 = Instant::now();
         self.done_after_frames = true;
+        // The extra views first: they run on the recognizer's worker while the detector runs here.
+        self.recognizer.flush();
         if std::mem::take(&mut self.awaiting_detection) {
             let found = self.finder.find(&f.rgb, f.width, f.height, f.captured_at_us);
             out.detection = found.map(|d| d.detection);
@@ -127,7 +129,6 @@ impl Pipeline {
                 out.face = None;
             }
         }
-        self.recognizer.flush();
         out.processing_us += t0.elapsed().as_micros() as u64;
     }
 

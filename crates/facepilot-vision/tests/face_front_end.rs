@@ -70,7 +70,7 @@ const EYES: [(&str, Point, Point); 5] = [
 
 #[test]
 #[ignore = "needs ../shared"]
-fn shared_blazeface_finds_the_eyes_on_real_stills_upright_and_rolled() {
+fn shared_blazeface_finds_the_eyes_on_real_stills_upright_rolled_and_in_poor_light() {
     let mut d = BlazeFace::new().unwrap();
     for (name, l, r) in EYES {
         let (rgb, w, h) = still(name);
@@ -85,6 +85,18 @@ fn shared_blazeface_finds_the_eyes_on_real_stills_upright_and_rolled() {
         let b = f.face;
         for (x, y) in [(lx, ly), (rx, ry), f.keypoints[3]] {
             assert!(x > b.x && x < b.x + b.w && y > b.y && y < b.y + b.h, "{name}: {b:?}");
+        }
+        // Dim light, and light from one side only.
+        let dim: Vec<u8> = rgb.iter().map(|&v| (v as f32 * 0.3) as u8).collect();
+        let uneven: Vec<u8> = rgb
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| (v as f32 * (0.15 + 0.85 * ((i / 3) % w) as f32 / w as f32)) as u8)
+            .collect();
+        for (light, img) in [("dim", dim), ("uneven", uneven)] {
+            let g = best(&mut d, &img, w, h).unwrap_or_else(|| panic!("{name} in {light} light: no face"));
+            let ((gx, gy), _) = g.eyes();
+            assert!(((gx - l.0).powi(2) + (gy - l.1).powi(2)).sqrt() < 2.0 * tol, "{name} in {light} light: {g:?}");
         }
         for deg in [-30.0f32, 30.0] {
             let turned = rotated(&rgb, w, h, deg);

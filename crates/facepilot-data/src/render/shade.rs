@@ -123,7 +123,12 @@ impl Scene {
         // Mouth.
         // A smile widens the mouth, lifts its corners and parts the lips on the upper teeth; a
         // frown pulls the corners well down; a lip bite presses the lips in.
-        let mw = id.mouth_w * (1.0 - 0.4 * e.puff) * (1.0 + 0.3 * e.smile.max(0.0)) * (1.0 - 0.12 * e.lip_bite);
+        // A laugh (a smile with the jaw dropped) stretches the mouth wider still.
+        let laugh = (e.smile.max(0.0) * e.mouth_open).min(1.0);
+        let mw = id.mouth_w
+            * (1.0 - 0.4 * e.puff)
+            * (1.0 + 0.3 * e.smile.max(0.0) + 0.35 * laugh)
+            * (1.0 - 0.12 * e.lip_bite);
         // A smile deepens the folds from the nose wings to past the mouth corners.
         if e.smile > 0.1 {
             let (v0, v1) = (nose_tip - 0.02, id.mouth_y - 0.12 * e.smile + 0.06);
@@ -158,8 +163,14 @@ impl Scene {
                 } else if bite > 0.15 && dv >= teeth_end && dv < lower_top {
                     c = scale(id.lips, 0.45); // the shadow the teeth cast on the lip
                 } else if gap > 0.004 && dv > top && dv < gap * 0.65 {
-                    // The open mouth: upper teeth, then the dark inside.
-                    c = if dv < top + 0.03 { [0.92, 0.9, 0.85] } else { [0.25, 0.05, 0.06] };
+                    // The open mouth: upper teeth, then the dark inside; a laugh bares the
+                    // lower teeth too.
+                    let lower_teeth = laugh > 0.1 && dv > gap * 0.65 - 0.04 * laugh;
+                    c = if dv < top + 0.03 + 0.03 * laugh || lower_teeth {
+                        [0.92, 0.9, 0.85]
+                    } else {
+                        [0.25, 0.05, 0.06]
+                    };
                 } else if dv >= lower_top && dv < lower_end {
                     c = if bite > 0.15 { scale(id.lips, 0.8) } else { id.lips }; // lower lip
                 }

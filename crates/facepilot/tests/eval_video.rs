@@ -1,0 +1,177 @@
+//! `facepilot eval-video` end to end: the synthetic actor encoded as h264 and scored against
+//! its own script, bad labels, and the shared real video (`shared_…`, with floors).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use facepilot_data::actor::{Actor, Script};
+use facepilot_gestures::CLASSES;
+
+fn manifest_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn model_dir() -> PathBuf {
+    manifest_dir().join("../../models/default")
+}
+
+/// ffmpeg is there (CI installs it with scripts/setup.sh: missing there is a failure).
+fn have_ffmpeg() -> bool {
+    let ok = Command::new("ffmpeg").arg("-version").stdout(Stdio::null()).status().is_ok_and(|s| s.success());
+    assert!(ok || std::env::var_os("CI").is_none(), "ffmpeg missing on CI: scripts/setup.sh installs it");
+    if !ok {
+        eprintln!("ffmpeg is not installed: skipped (scripts/setup.sh installs it)");
+    }
+    ok
+}
+
+fn eval_video(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_facepilot"))
+        .arg("eval-video")
+        .arg("--model")
+        .arg(model_dir())
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// `eval-video --calibrate 0 --json` on a video and its labels, which must succeed.
+fn scored(video: &Path, labels: &Path) -> serde_json::Value {
+    let (ok, out, err) = eval_video(&[
+        "--video",
+        video.to_str().unwrap(),
+        "--labels",
+        labels.to_str().unwrap(),
+        "--calibrate",
+        "0",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    serde_json::from_str(&out).unwrap()
+}
+
+/// The actor performing `script` for `seconds`, as an h264 file, and labels from what it did.
+fn actor_video(dir: &Path, script: &str, seconds: f32) -> (PathBuf, PathBuf) {
+    let actor = Actor::new(90_005, 3, &Script::parse(script).unwrap());
+    let n = (seconds * 30.0) as u64;
+    let path = dir.join("actor.mp4");
+    let mut child = Command::new("ffmpeg")
+        .args(["-nostdin", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", "160x160"])
+        .args(["-r", "30", "-i", "pipe:0", "-c:v", "libx264", "-crf", "18", "-pix_fmt", "yuv420p"])
+        .arg(&path)
+        .stdin(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    for t in 0..n {
+        stdin.write_all(&actor.frame(t, 160).0).unwrap();
+    }
+    drop(stdin);
+    assert!(child.wait().unwrap().success());
+    // Each performance from its onset to its end, neutral around them.
+    let mut text = String::new();
+    let mut at = 0.0f32;
+    for p in &actor.performances {
+        let (start, end) = (p.timing.onset / 30.0, p.end() / 30.0);
+        if start > at {
+            text.push_str(&format!("{at:.3} {start:.3} neutral\n"));
+        }
+        text.push_str(&format!("{start:.3} {end:.3} {}\n", CLASSES[p.class]));
+        at = end;
+    }
+    text.push_str(&format!("{at:.3} {seconds} neutral\n"));
+    let labels = dir.join("labels.txt");
+    std::fs::write(&labels, text).unwrap();
+    (path, labels)
+}
+
+#[test]
+fn the_actor_on_video_is_scored_against_its_own_script() {
+    if !have_ffmpeg() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (video, labels) = actor_video(dir.path(), "1.5 smile\n3.5 mouth_open\n5.5 raise_eyebrows", 8.0);
+    let v = scored(&video, &labels);
+    assert_eq!(v["face_found"], v["face_frames"], "the face in every frame: {v}");
+    assert_eq!(v["gesture_spans"], 3);
+    assert_eq!(v["gesture_spans_hit"], 3, "every gesture gave its command: {}", v["commands"]);
+    assert_eq!((v["wrong_class"].as_u64(), v["unintended"].as_u64()), (Some(0), Some(0)), "{}", v["commands"]);
+    assert_eq!(v["face_lost_stops"], 0);
+}
+
+#[test]
+fn bad_labels_and_missing_files_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let labels = dir.path().join("labels.txt");
+    std::fs::write(&labels, "0 1 neutral\n1 2 grin\n").unwrap();
+    let (ok, _, err) = eval_video(&["--video", "/no/such.mp4", "--labels", labels.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(err.contains("line 2") && err.contains("\"grin\""), "{err}");
+    std::fs::write(&labels, "0 1 neutral\n").unwrap();
+    let (ok, _, err) = eval_video(&["--video", "/no/such.mp4", "--labels", labels.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(err.contains("/no/such.mp4") && err.contains("no such file"), "{err}");
+}
+
+fn shared(name: &str) -> PathBuf {
+    std::env::var_os("FACEPILOT_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| manifest_dir().join("../../../shared"))
+        .join("realface")
+        .join(name)
+}
+
+/// The shared real video, scored against its labels with no calibration: a floor the model
+/// shipped before the real-face fine-tune fails (it read her broad smile as `mouth_open` and
+/// `lip_bite`: 1 of 3 gesture spans, 5 wrong or unintended commands).
+#[test]
+#[ignore = "needs ../shared"]
+fn shared_the_real_video_scores_above_its_floor() {
+    let (video, labels) = (shared("cry_laugh.mp4"), shared("labels.txt"));
+    let v = scored(&video, &labels);
+    assert_eq!(v["face_found"], v["face_frames"], "the face in every frame");
+    let false_commands = v["wrong_class"].as_u64().unwrap() + v["unintended"].as_u64().unwrap();
+    assert!(v["gesture_spans_hit"].as_u64().unwrap() >= 2, "{}", v["commands"]);
+    assert!(false_commands <= 3, "{false_commands} wrong or unintended: {}", v["commands"]);
+    // Her laugh with the head rolling (16–19.7 s) reads as a smile most of the time.
+    let last = &v["spans"][4];
+    assert_eq!(last["top_class"][0], "smile", "{last}");
+}
+
+/// A real cut: 5 s of her smile, 2 s of black, 3 s more. No face is kept on the black, and
+/// `STOP` comes within 300 ms of its first frame.
+#[test]
+#[ignore = "needs ../shared"]
+fn shared_a_cut_in_a_real_video_stops_the_robot_within_300_ms() {
+    if !have_ffmpeg() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let cut = dir.path().join("cut.mp4");
+    let v = shared("cry_laugh.mp4");
+    let ok = Command::new("ffmpeg")
+        .args(["-nostdin", "-loglevel", "error", "-y", "-ss", "11", "-t", "5", "-i"])
+        .arg(&v)
+        .args(["-f", "lavfi", "-t", "2", "-i", "color=black:s=640x360:r=24000/1001", "-ss", "16", "-t", "3", "-i"])
+        .arg(&v)
+        .args(["-filter_complex", "[0:v]setpts=PTS-STARTPTS,format=yuv420p[a];[1:v]format=yuv420p[b];[2:v]setpts=PTS-STARTPTS,format=yuv420p[c];[a][b][c]concat=n=3:v=1:a=0[v]"])
+        .args(["-map", "[v]", "-c:v", "libx264"])
+        .arg(&cut)
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let labels = dir.path().join("labels.txt");
+    std::fs::write(&labels, "0 5 smile\n5 7 none\n7 10 smile\n").unwrap();
+    let v = scored(&cut, &labels);
+    assert_eq!(v["faceless_found"], 0, "a face kept on black frames");
+    assert_eq!(v["face_found"], v["face_frames"]);
+    let lost = v["spans"][1]["face_lost_s"].as_f64().expect("a STOP");
+    assert!(lost <= 0.3 + 1e-6, "STOP {lost} s after the cut");
+}

@@ -42,29 +42,35 @@ pub fn crop_resize(rgb: &[u8], w: usize, h: usize, region: Square, size: usize) 
     let scale = region.side / size as f32;
     // Taps per axis: enough that every source pixel under the footprint counts.
     let taps = (scale.ceil() as usize).clamp(1, 4);
-    let sample = |sx: f32, sy: f32, c: usize| -> f32 {
-        let sx = sx.clamp(0.0, (w - 1) as f32);
-        let sy = sy.clamp(0.0, (h - 1) as f32);
-        let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
-        let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-        let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
-        let p = |x: usize, y: usize| rgb[(y * w + x) * 3 + c] as f32;
-        let top = p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx;
-        let bottom = p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx;
-        top * (1.0 - fy) + bottom * fy
+    // Each tap's two neighbours and weight along an axis, worked out once per column and per
+    // row rather than per sample (the same arithmetic, so the same bytes, several times faster).
+    let axis = |origin: f32, len: usize| -> Vec<(usize, usize, f32)> {
+        (0..size * taps)
+            .map(|i| {
+                let (o, t) = (i / taps, i % taps);
+                let s =
+                    (origin + (o as f32 + (t as f32 + 0.5) / taps as f32) * scale - 0.5).clamp(0.0, (len - 1) as f32);
+                let a = s.floor() as usize;
+                (a, (a + 1).min(len - 1), s - a as f32)
+            })
+            .collect()
     };
+    let (cols, rows) = (axis(region.x, w), axis(region.y, h));
+    let p = |x: usize, y: usize, c: usize| rgb[(y * w + x) * 3 + c] as f32;
     for oy in 0..size {
         for ox in 0..size {
-            for c in 0..3 {
-                let mut acc = 0.0;
-                for ty in 0..taps {
-                    for tx in 0..taps {
-                        let sx = region.x + (ox as f32 + (tx as f32 + 0.5) / taps as f32) * scale - 0.5;
-                        let sy = region.y + (oy as f32 + (ty as f32 + 0.5) / taps as f32) * scale - 0.5;
-                        acc += sample(sx, sy, c);
+            let mut acc = [0.0f32; 3];
+            for &(y0, y1, fy) in &rows[oy * taps..(oy + 1) * taps] {
+                for &(x0, x1, fx) in &cols[ox * taps..(ox + 1) * taps] {
+                    for (c, a) in acc.iter_mut().enumerate() {
+                        let top = p(x0, y0, c) * (1.0 - fx) + p(x1, y0, c) * fx;
+                        let bottom = p(x0, y1, c) * (1.0 - fx) + p(x1, y1, c) * fx;
+                        *a += top * (1.0 - fy) + bottom * fy;
                     }
                 }
-                out[(oy * size + ox) * 3 + c] = (acc / (taps * taps) as f32).round().clamp(0.0, 255.0) as u8;
+            }
+            for (c, a) in acc.iter().enumerate() {
+                out[(oy * size + ox) * 3 + c] = (a / (taps * taps) as f32).round().clamp(0.0, 255.0) as u8;
             }
         }
     }

@@ -223,6 +223,8 @@ impl FrameSource for VideoSource {
             self.ended = true;
             return Ok(None);
         }
+        // The copy before the time stamp: the frame is "captured" when it is ready to use.
+        let (rgb, width, height) = (cur.rgb.clone(), cur.width, cur.height);
         let offset_us = (t * 1e6).round() as u64;
         let captured_at_us = match self.pace {
             Pace::RealTime => {
@@ -238,14 +240,7 @@ impl FrameSource for VideoSource {
             // see the recording's real timing.
             Pace::Fast => self.start.get_or_insert_with(|| (Instant::now(), now_us())).1 + offset_us,
         };
-        let f = Frame {
-            rgb: cur.rgb.clone(),
-            width: cur.width,
-            height: cur.height,
-            index: self.index,
-            captured_at_us,
-            truth: None,
-        };
+        let f = Frame { rgb, width, height, index: self.index, captured_at_us, truth: None };
         self.index += 1;
         Ok(Some(f))
     }

@@ -114,7 +114,7 @@ impl ClipSpec {
         let span = rise + hold + fall;
         let onset = r.range(0.0, (frames_f - span).max(0.5) * 0.8);
         let timing = Timing { onset, rise, hold, fall, intensity: r.range(0.75, 1.0) };
-        let behaviour = Neutral {
+        let mut behaviour = Neutral {
             blink_at: (name == "neutral" && r.chance(0.6)).then(|| r.range(0.0, frames_f - 3.0)),
             talk: if name == "neutral" && r.chance(0.6) { r.range(0.08, 0.3) } else { 0.0 },
             talk_rate: r.range(0.5, 1.3),
@@ -129,7 +129,6 @@ impl ClipSpec {
             distress: 0.0,
         };
         // Drawn after everything above, so that the rest of each clip stays as it was.
-        let mut behaviour = behaviour;
         if name == "neutral" && r.chance(0.3) {
             let skin = scene.identity.skin;
             let k = r.range(0.85, 1.15);

@@ -120,15 +120,16 @@ fn is_gesture(l: &Label) -> bool {
     matches!(l, Label::Class(c) if c != "neutral")
 }
 
-/// The span an event at `t` belongs to: the one it is in, else a gesture span within the slack.
-fn span_for(labels: &Labels, t: f64) -> Option<&Span> {
-    labels
-        .at(t)
-        .filter(|s| is_gesture(&s.label))
-        .or_else(|| {
-            labels.spans.iter().find(|s| is_gesture(&s.label) && t >= s.start_s - SLACK_S && t < s.end_s + SLACK_S)
-        })
-        .or_else(|| labels.at(t))
+/// The span an event at `t` belongs to, by index: the gesture span it is in, else one within
+/// the slack, else whatever span it is in.
+fn span_for(labels: &Labels, t: f64) -> Option<usize> {
+    let within = |s: &Span, slack: f64| t >= s.start_s - slack && t < s.end_s + slack;
+    let spans = &labels.spans;
+    spans
+        .iter()
+        .position(|s| is_gesture(&s.label) && within(s, 0.0))
+        .or_else(|| spans.iter().position(|s| is_gesture(&s.label) && within(s, SLACK_S)))
+        .or_else(|| spans.iter().position(|s| within(s, 0.0)))
 }
 
 /// Scores a session's frames and events against the labels.
@@ -138,14 +139,13 @@ pub fn score(labels: &Labels, frames: &[FrameRecord], events: &[EventRecord]) ->
     for e in events {
         let EventRecord::Command { t_s, gesture, command } = e else { continue };
         let span = span_for(labels, *t_s);
-        let label = span.map_or("unlabelled".to_string(), |s| s.label.to_string());
-        let verdict = match span {
-            Some(s) if is_gesture(&s.label) && s.label == Label::Class(gesture.clone()) => {
-                let i = labels.spans.iter().position(|x| x == s).unwrap_or(0);
+        let label = span.map_or("unlabelled".to_string(), |i| labels.spans[i].label.to_string());
+        let verdict = match span.map(|i| (i, &labels.spans[i])) {
+            Some((i, s)) if is_gesture(&s.label) && s.label == Label::Class(gesture.clone()) => {
                 first_right[i].get_or_insert(*t_s);
                 "right"
             }
-            Some(s) if is_gesture(&s.label) => "wrong class",
+            Some((_, s)) if is_gesture(&s.label) => "wrong class",
             _ => "unintended",
         };
         commands.push(CommandVerdict { t_s: *t_s, gesture: gesture.clone(), command: command.clone(), label, verdict });

@@ -22,7 +22,7 @@
 //!   are damped, large ones followed at once; the scale, which only changes when the person
 //!   moves nearer or further, is damped more.
 
-use facepilot_gestures::{Square, crop_resize};
+use facepilot_gestures::Square;
 
 use crate::blazeface::{BlazeFace, Detection, MOUTH};
 
@@ -221,11 +221,6 @@ fn matching(found: &[Detection], last: &FaceBox) -> Option<Detection> {
         .filter(|(iou, _)| *iou >= 0.25)
         .max_by(|a, b| a.0.total_cmp(&b.0))
         .map(|(_, d)| *d)
-}
-
-/// The model's input from a frame and a crop square, resized to `size`.
-pub fn face_crop(rgb: &[u8], w: usize, h: usize, crop: Square, size: usize) -> Vec<u8> {
-    crop_resize(rgb, w, h, crop, size)
 }
 
 #[cfg(test)]

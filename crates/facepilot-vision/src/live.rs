@@ -190,7 +190,7 @@ pub fn run_loop(
             r.write(&frame)?;
         }
         log.frame_times.push(frame.captured_at_us);
-        let out = pipeline.process(&frame);
+        let mut out = pipeline.process(&frame);
         if let Some(changes) = &out.calibrated {
             if opts.print {
                 line(t0, &format!("calibrated: {}", calibration_text(changes)));
@@ -262,7 +262,6 @@ pub fn run_loop(
         }
         // The frame's commands are out: the rest of its work (the detector's look, when the
         // frame was cropped where the face had been) and what shows it.
-        let mut out = out;
         pipeline.frame_done(&frame, &mut out);
         log.processing_us.push(out.processing_us);
         log.background_us += out.background_us;

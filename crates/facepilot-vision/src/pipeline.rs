@@ -6,12 +6,12 @@ use std::time::Instant;
 use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
 
-use facepilot_gestures::Square;
+use facepilot_gestures::{Square, crop_resize};
 
 use crate::blazeface::Detection;
 use crate::calibrate::{Adjustment, Calibration};
 use crate::events::{Event, EventEngine};
-use crate::face::{FaceBox, FaceFinder, face_crop};
+use crate::face::{FaceBox, FaceFinder};
 use crate::source::Frame;
 use crate::stream::StreamingRecognizer;
 
@@ -171,7 +171,7 @@ impl Pipeline {
         match crop {
             Some(square) => {
                 let size = self.recognizer.config().image_size;
-                let crop = face_crop(&f.rgb, f.width, f.height, square, size);
+                let crop = crop_resize(&f.rgb, f.width, f.height, square, size);
                 probabilities = self.recognizer.push(&crop);
                 match (&probabilities, self.calibration.as_mut()) {
                     (Some(p), Some(c)) => {

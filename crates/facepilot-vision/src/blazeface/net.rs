@@ -8,6 +8,8 @@
 
 use std::collections::HashMap;
 
+use facepilot_model::engine::kernels::relu;
+
 use super::onnx::Initializer;
 
 const PREFIX: &str = "StatefulPartitionedCall/functional_1/";
@@ -116,14 +118,6 @@ fn conv(
         weight: take(w, &format!("{name}/Conv2D/ReadVariableOp:0"), &[cout, cin, k, k])?,
         bias: take(w, &format!("{name}/BiasAdd/ReadVariableOp:0"), &[cout])?,
     })
-}
-
-/// Applies ReLU in place.
-#[inline(always)]
-fn relu(x: &mut [f32]) {
-    for v in x {
-        *v = v.max(0.0);
-    }
 }
 
 /// 3 × 3 depthwise, no bias: stride 1 with a one-pixel border, or stride 2 with the extra row

@@ -7,7 +7,7 @@ use crate::clip::{FPS, Timing, apply_gesture, hold_frames};
 use crate::face::{Expression, Identity};
 use crate::render::Scene;
 use crate::rng::Rng;
-use facepilot_gestures::CLASSES;
+use facepilot_gestures::{CLASSES, CUSTOM_GESTURES, gesture_id, gesture_name};
 
 /// One scripted gesture.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,8 +42,9 @@ impl Script {
             if !at_s.is_finite() || at_s < 0.0 {
                 return Err(format!("line {}: time {t} must be ≥ 0", i + 1));
             }
-            if !CLASSES.contains(&g) || g == "neutral" {
-                return Err(format!("line {}: unknown gesture {g:?} (one of {})", i + 1, CLASSES[1..].join(", ")));
+            if gesture_id(g).is_none() || g == "neutral" {
+                let known: Vec<&str> = CLASSES[1..].iter().chain(CUSTOM_GESTURES.iter()).copied().collect();
+                return Err(format!("line {}: unknown gesture {g:?} (one of {})", i + 1, known.join(", ")));
             }
             steps.push(ScriptStep { at_s, gesture: g.to_string() });
         }
@@ -89,7 +90,7 @@ impl Script {
 /// A performed gesture, in frames.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Performance {
-    /// Class id.
+    /// Gesture id ([`gesture_name`]: a class id, or a custom gesture's after them).
     pub class: usize,
     /// Its timing (frames from the start of the session).
     pub timing: Timing,
@@ -121,6 +122,8 @@ pub struct Actor {
     pub performances: Vec<Performance>,
     blinks: Vec<f32>,
     talk: Vec<(f32, f32, f32)>,
+    /// Spans (first frame, frames) where the actor looks around when asked to.
+    looks: Vec<(f32, f32)>,
     drift: [f32; 6],
     rng: Rng,
 }
@@ -130,7 +133,7 @@ fn perform_timing(class: usize, onset: f32, r: &mut Rng) -> Timing {
     let speed = r.range(0.8, 1.25);
     let rise = (r.range(2.0, 4.0) / speed).max(1.0);
     let fall = (r.range(2.0, 5.0) / speed).max(1.0);
-    let hold = (hold_frames(CLASSES[class], r) / speed).max(1.0);
+    let hold = (hold_frames(gesture_name(class).unwrap_or("neutral"), r) / speed).max(1.0);
     Timing { onset, rise, hold, fall, intensity: r.range(0.8, 1.0) }
 }
 
@@ -138,8 +141,21 @@ impl Actor {
     /// `subject` performing `script`; lighting, background and the in-between behaviour are
     /// drawn from `seed`.
     pub fn new(subject: u64, seed: u64, script: &Script) -> Self {
+        Self::staged(subject, seed, seed, script)
+    }
+
+    /// As [`Actor::new`], but the room — light, background, camera noise — drawn from
+    /// `stage_seed`, the behaviour from `seed`: the same person in the same room on another day,
+    /// or in another room doing the same. `stage_seed == seed` is [`Actor::new`].
+    pub fn staged(subject: u64, seed: u64, stage_seed: u64, script: &Script) -> Self {
         let mut r = Rng::derive(seed, subject, 0xac70);
-        let mut scene = Scene::new(Identity::new(subject), &mut r);
+        // The behaviour's stream passes the scene's draws either way, so it is the same for any stage.
+        let own = Scene::new(Identity::new(subject), &mut r);
+        let mut scene = if stage_seed == seed {
+            own
+        } else {
+            Scene::new(Identity::new(subject), &mut Rng::derive(stage_seed, subject, 0xac70))
+        };
         // A camera view: the face smaller than in a crop, so it can move and be found. At a
         // quarter of the side, a 160² camera's face crop is 80 px: the model's input at the
         // pixel scale training frames were rendered at.
@@ -149,7 +165,7 @@ impl Actor {
             .steps
             .iter()
             .map(|s| {
-                let class = CLASSES.iter().position(|c| *c == s.gesture).unwrap_or(0);
+                let class = gesture_id(&s.gesture).unwrap_or(0);
                 Performance { class, timing: perform_timing(class, s.at_s * FPS, &mut r) }
             })
             .collect();
@@ -178,7 +194,14 @@ impl Actor {
             r.range(0.5, 1.0),
             r.range(0.5, 1.0),
         ];
-        Self { scene, subject, seed, performances, blinks, talk, drift, rng: r }
+        Self { scene, subject, seed, performances, blinks, talk, looks: Vec::new(), drift, rng: r }
+    }
+
+    /// Moves the camera: the face `scale` times as large, its centre at `centre` (fractions of
+    /// the side; 1 and (0.5, 0.5) leave it where it was).
+    pub fn move_camera(&mut self, scale: f32, centre: (f32, f32)) {
+        self.scene.scale *= scale;
+        self.scene.center = centre;
     }
 
     /// Performs `class` starting at frame `onset` (a live decision, e.g. the demo's pilot);
@@ -187,6 +210,24 @@ impl Actor {
         let timing = perform_timing(class, onset, &mut self.rng);
         self.performances.push(Performance { class, timing });
         self.performances.len() - 1
+    }
+
+    /// Talks for `frames` frames from frame `start` when asked to (an enrollment's prompt): the
+    /// mouth moves as in the actor's own talking, however busy it otherwise is.
+    pub fn talk_now(&mut self, start: f32, frames: f32) {
+        let amp = self.rng.range(0.15, 0.28);
+        self.talk.push((start, frames, amp));
+    }
+
+    /// Looks around for `frames` frames from frame `start`: the head turns and nods further
+    /// than its usual drift.
+    pub fn look_around(&mut self, start: f32, frames: f32) {
+        self.looks.push((start, frames));
+    }
+
+    /// A person's delay between a prompt and the gesture, frames (0.3–0.8 s, from its own seed).
+    pub fn reaction_frames(&mut self) -> f32 {
+        self.rng.range(0.3, 0.8) * FPS
     }
 
     /// Whether any gesture overlaps frames `a..b`.
@@ -217,11 +258,20 @@ impl Actor {
                 e.mouth_open = amp * (0.5 + 0.5 * (tf * 1.3).sin()).powi(2);
             }
         }
+        for &(start, len) in &self.looks {
+            if tf >= start && tf < start + len {
+                // Ease in and out over a third of a second, so the head does not jump.
+                let k = ((tf - start).min(start + len - tf) / 10.0).min(1.0);
+                let u = (tf - start) / len * std::f32::consts::TAU;
+                e.yaw += k * 0.45 * u.sin();
+                e.pitch += k * 0.2 * (2.0 * u).sin();
+            }
+        }
         let mut performing = None;
         for (i, p) in self.performances.iter().enumerate() {
             let g = p.timing.envelope(tf);
             if g > 0.0 {
-                apply_gesture(&mut e, CLASSES[p.class], g, self.tilt_side());
+                apply_gesture(&mut e, gesture_name(p.class).unwrap_or("neutral"), g, self.tilt_side());
                 performing = Some(i);
             }
         }
@@ -239,6 +289,7 @@ impl Actor {
     pub fn frame(&self, t: u64, size: usize) -> (Vec<u8>, Truth) {
         let (e, performing) = self.expression(t);
         let (cx, cy) = self.centre(t);
+        let (cx, cy) = (cx - 0.5 + self.scene.center.0, cy - 0.5 + self.scene.center.1);
         let shift = (cx - self.scene.center.0, cy - self.scene.center.1);
         let rgb = self.scene.render(&e, size, shift, self.seed ^ (self.subject << 20) ^ t);
         let n = size as f32;

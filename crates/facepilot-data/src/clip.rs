@@ -96,6 +96,8 @@ pub(crate) fn hold_frames(class: &str, r: &mut Rng) -> f32 {
     match class {
         "blink_left" | "blink_right" => r.range(1.0, 3.0),
         "wink" => r.range(12.0, 18.0),
+        // Held shut for a second or so: longer than any blink, so it is not one.
+        "eyes_closed" => r.range(30.0, 40.0),
         _ => r.range(5.0, 12.0),
     }
 }
@@ -227,6 +229,7 @@ pub fn apply_gesture(e: &mut Expression, class: &str, g: f32, tilt_side: f32) {
             e.smile = 0.25 * g;
         }
         "head_tilt" => e.roll += 0.35 * g * tilt_side,
+        "eyes_closed" => e.eye_open = [1.0 - g, 1.0 - g],
         _ => {}
     }
 }

@@ -5,7 +5,6 @@
 use std::collections::BTreeMap;
 
 use facepilot_data::actor::Performance;
-use facepilot_gestures::CLASSES;
 use facepilot_vision::calibrate::{Adjustment, calibration_text};
 use facepilot_vision::live::{Sent, SessionLog};
 use serde::Serialize;
@@ -68,7 +67,7 @@ pub fn summarise(log: &SessionLog, performances: Option<&[Performance]>) -> Summ
     let mut apex_ms = Vec::new();
     let perf = performances.unwrap_or(&[]);
     for p in perf {
-        let name = CLASSES[p.class].to_string();
+        let name = facepilot_gestures::gesture_name(p.class).unwrap_or("unknown").to_string();
         // The first command fired from the gesture's onset to 400 ms after its end.
         let (lo, hi) = (p.timing.onset - 2.0, p.end() + 12.0);
         let hit = gesture_sent

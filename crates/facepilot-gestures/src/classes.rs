@@ -20,6 +20,22 @@ pub fn class_id(name: &str) -> Option<usize> {
     CLASSES.iter().position(|c| *c == name)
 }
 
+/// Gestures beyond DESIGN §2's classes that the renderer and the synthetic actor can perform, for
+/// the custom classes an enrollment adds (`enroll --gestures …,eyes_closed`): both eyes held
+/// shut for a second, which users of face-gesture controllers ask for. Their ids follow
+/// [`CLASSES`]' (`eyes_closed` is 11).
+pub const CUSTOM_GESTURES: [&str; 1] = ["eyes_closed"];
+
+/// The name of gesture id `id`: [`CLASSES`], then [`CUSTOM_GESTURES`].
+pub fn gesture_name(id: usize) -> Option<&'static str> {
+    CLASSES.iter().chain(CUSTOM_GESTURES.iter()).nth(id).copied()
+}
+
+/// The id of a gesture the actor can perform: a class of [`CLASSES`] or a [`CUSTOM_GESTURES`] one.
+pub fn gesture_id(name: &str) -> Option<usize> {
+    CLASSES.iter().chain(CUSTOM_GESTURES.iter()).position(|c| *c == name)
+}
+
 /// The class a horizontally flipped clip of class `names[label]` shows, as an index into the
 /// same list `names` (a data set's or a model's classes, not necessarily all 11):
 /// `blink_left` ⇄ `blink_right`, every other class itself; `None` when the mirrored class is not
@@ -49,6 +65,15 @@ mod tests {
             }
             assert_eq!(m(m(i)), i);
         }
+    }
+
+    #[test]
+    fn custom_gestures_follow_the_classes() {
+        assert_eq!(gesture_id("eyes_closed"), Some(11));
+        assert_eq!(gesture_name(11), Some("eyes_closed"));
+        assert_eq!(gesture_name(1), Some("smile"));
+        assert_eq!(gesture_name(12), None);
+        assert_eq!(gesture_id("dance"), None);
     }
 
     #[test]

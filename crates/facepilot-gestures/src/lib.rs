@@ -12,7 +12,7 @@ pub mod npy;
 pub mod preprocess;
 pub mod warp;
 
-pub use classes::{CLASSES, class_id, mirrored};
+pub use classes::{CLASSES, CUSTOM_GESTURES, class_id, gesture_id, gesture_name, mirrored};
 pub use npy::{NpyArray, NpyError};
 pub use preprocess::{MEAN, STD, Square, crop_resize, normalise_into};
 pub use warp::Augment;

@@ -4,6 +4,9 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::{ModelError, Result};
+use burn::config::Config;
+
+use crate::weights::{StoredTensor, TensorFile};
 use crate::{Gba, GbaConfig};
 
 /// The weights file of a model folder (or `model` itself when it is a file).
@@ -31,6 +34,60 @@ pub fn load(model: &Path) -> Result<(GbaConfig, Gba)> {
     Gba::load(&weights, &crate::infer::cpu()).map_err(|e| ModelError::Load { path: weights, cause: Box::new(e) })
 }
 
+/// Writes `model`'s network with the classes `extra` added after its own to `weights` (and its
+/// `config.json` beside it), and returns that config. Each new class's classifier row and bias
+/// are `rows[i]` when given (e.g. imprinted from the class's examples); otherwise a copy of
+/// `neutral`'s (else the first class's), its bias 1.5 lower, so that the widened network first
+/// reads as the old one and a new class only rises once training shows it.
+pub fn with_new_classes(
+    model: &Path,
+    extra: &[String],
+    rows: Option<&[(Vec<f32>, f32)]>,
+    weights: &Path,
+) -> Result<GbaConfig> {
+    let source = weights_of(model)?;
+    let bad = |message: String| ModelError::Folder { path: source.clone(), message };
+    let (config, _) = load(model)?;
+    let mut names = config.classes();
+    if let Some(dup) = extra.iter().find(|e| names.contains(e)) {
+        return Err(bad(format!("the model already has a class {dup:?}")));
+    }
+    let mut file = TensorFile::read(&source)?;
+    let base = names.iter().position(|c| c == "neutral").unwrap_or(0);
+    let k = config.num_classes;
+    if rows.is_some_and(|r| r.len() != extra.len()) {
+        return Err(bad(format!("{} classifier rows for {} new classes", rows.map_or(0, <[_]>::len), extra.len())));
+    }
+    // `pick(i, old_row)`: new class i's values of this tensor.
+    let grow = |file: &mut TensorFile, name: &str, pick: &dyn Fn(usize, &[f32]) -> Vec<f32>| -> Result<()> {
+        let Some(StoredTensor::Float { shape, values }) = file.tensors.get_mut(name) else {
+            return Err(bad(format!("no float tensor {name}")));
+        };
+        if shape.first() != Some(&k) {
+            return Err(bad(format!("{name} has shape {shape:?}, not {k} classes")));
+        }
+        let per: usize = shape[1..].iter().product();
+        let old: Vec<f32> = values[base * per..(base + 1) * per].to_vec();
+        for i in 0..extra.len() {
+            let row = pick(i, &old);
+            if row.len() != per {
+                return Err(bad(format!("a new row of {name} has {} values, not {per}", row.len())));
+            }
+            values.extend_from_slice(&row);
+        }
+        shape[0] = k + extra.len();
+        Ok(())
+    };
+    grow(&mut file, "fc.weight", &|i, old| rows.map_or_else(|| old.to_vec(), |r| r[i].0.clone()))?;
+    grow(&mut file, "fc.bias", &|i, old| vec![rows.map_or(old[0] - 1.5, |r| r[i].1)])?;
+    names.extend(extra.iter().cloned());
+    let widened = GbaConfig { num_classes: names.len(), class_names: names, ..config };
+    file.write(weights)?;
+    let cfg = weights.with_file_name("config.json");
+    widened.save(&cfg).map_err(|source| ModelError::Io { path: cfg, source })?;
+    Ok(widened)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -48,5 +105,43 @@ mod tests {
         assert_eq!(weights_of(dir.path()).unwrap(), dir.path().join("model.safetensors"));
         let e = load(dir.path()).unwrap_err().to_string();
         assert!(e.starts_with("loading ") && e.contains("model.safetensors"), "{e}");
+    }
+
+    #[test]
+    fn a_new_class_leaves_the_old_ones_as_they_were() {
+        use burn::tensor::{Tensor, TensorData};
+        let dir = tempfile::tempdir().unwrap();
+        let config = GbaConfig { width: 0.5, image_size: 32, frames: 2, ..GbaConfig::new() };
+        let device = crate::infer::cpu();
+        let net = Gba::new(&config, &device).unwrap();
+        let old = dir.path().join("old/model.safetensors");
+        std::fs::create_dir_all(old.parent().unwrap()).unwrap();
+        net.save(&config, &old).unwrap();
+        let new = dir.path().join("new/model.safetensors");
+        std::fs::create_dir_all(new.parent().unwrap()).unwrap();
+        let widened = with_new_classes(&old, &["eyes_closed".into()], None, &new).unwrap();
+        assert_eq!(widened.num_classes, 12);
+        assert_eq!(widened.classes()[11], "eyes_closed");
+        let (cfg, wide) = load(new.parent().unwrap()).unwrap();
+        assert_eq!(cfg, widened);
+        let x: Vec<f32> = (0..2 * 3 * 32 * 32).map(|i| ((i * 37) % 101) as f32 / 101.0 - 0.5).collect();
+        let clip = || Tensor::<5>::from_data(TensorData::new(x.clone(), [1, 2, 3, 32, 32]), &device);
+        let a = crate::infer::values(net.forward(clip()));
+        let b = crate::infer::values(wide.forward(clip()));
+        assert_eq!(b.len(), 12);
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-5, "{a:?} vs {b:?}");
+        }
+        assert!((b[11] - (b[0] - 1.5)).abs() < 1e-4, "the new class starts as neutral, 1.5 lower");
+        let e = with_new_classes(&old, &["smile".into()], None, &new).unwrap_err().to_string();
+        assert!(e.contains("already has a class \"smile\""), "{e}");
+        // Given rows are the new class's.
+        let row = (vec![0.5f32; 256], 0.25f32);
+        with_new_classes(&old, &["eyes_closed".into()], Some(std::slice::from_ref(&row)), &new).unwrap();
+        let file = TensorFile::read(&new).unwrap();
+        let Some(StoredTensor::Float { shape, values }) = file.tensors.get("fc.bias") else { panic!() };
+        assert_eq!((shape.as_slice(), values[11]), ([12].as_slice(), 0.25));
+        let e = with_new_classes(&old, &["a".into(), "b".into()], Some(std::slice::from_ref(&row)), &new).unwrap_err();
+        assert!(e.to_string().contains("1 classifier rows for 2 new classes"), "{e}");
     }
 }

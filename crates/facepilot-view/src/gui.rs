@@ -169,6 +169,13 @@ fn header(ui: &mut egui::Ui, s: &MonitorState) {
     if let Some(done) = &s.finished {
         ui.label(egui::RichText::new(done).color(AMBER));
     }
+    if let Some(prompt) = &s.prompt {
+        ui.add_space(4.0);
+        ui.label(egui::RichText::new(prompt).size(22.0).strong().color(egui::Color32::WHITE));
+    }
+    if let Some(p) = s.progress {
+        ui.add(egui::ProgressBar::new(p.clamp(0.0, 1.0)).show_percentage());
+    }
 }
 
 /// The emergency stop: `STOP` on the loop's next frame, whatever the face does.

@@ -1,7 +1,7 @@
 //! facepilot's real-time path (DESIGN §7): frames → face → streaming recognizer → events.
 //!
 //! Layout, in the order a frame takes: [`source`] (frame sources and recordings; [`camera`]
-//! behind the `camera` feature; [`video`] files through ffmpeg), [`face`] (detector, tracker, crop), [`stream`] (the windowed
+//! behind the `camera` feature; [`video`] files through ffmpeg, [`video_writer`] writing them), [`face`] (detector, tracker, crop), [`stream`] (the windowed
 //! recognizer over cached frame features), [`calibrate`] (thresholds raised from the user's
 //! resting face), [`events`] (thresholds, voting, tap/hold, cool-down, face-lost),
 //! [`pipeline`] (one frame through all of it), [`live`] (the real-time loop: pipeline →
@@ -23,6 +23,7 @@ pub mod stop_button;
 pub mod stream;
 pub mod trace;
 pub mod video;
+pub mod video_writer;
 
 pub use events::{Event, EventEngine};
 pub use live::{LiveError, LoopOptions, SessionLog, Steer, run_loop, wait_connected};

@@ -88,6 +88,10 @@ pub struct MonitorState {
     pub recognizer_ms: f64,
     /// The loop has ended (with its summary line, if any).
     pub finished: Option<String>,
+    /// An enrollment's prompt now ("smile — NOW, and hold it"), shown big.
+    pub prompt: Option<String>,
+    /// An enrollment's progress, 0–1.
+    pub progress: Option<f32>,
     recent_capture_us: VecDeque<u64>,
     recent_processing_us: VecDeque<u64>,
 }

@@ -132,8 +132,13 @@ pub struct SyntheticSource {
 impl SyntheticSource {
     /// `subject` performing `script` for `seconds`.
     pub fn new(subject: u64, seed: u64, script: &Script, seconds: f32, size: usize, pace: Pace) -> Self {
+        Self::with_actor(Actor::new(subject, seed, script), subject, seconds, size, pace)
+    }
+
+    /// `actor` (of `subject`) in front of the camera for `seconds`.
+    pub fn with_actor(actor: Actor, subject: u64, seconds: f32, size: usize, pace: Pace) -> Self {
         Self {
-            actor: Actor::new(subject, seed, script),
+            actor,
             size,
             frames: (seconds * facepilot_data::clip::FPS).ceil() as u64,
             index: 0,
@@ -333,6 +338,8 @@ pub struct SourceOptions {
     pub rest_s: f32,
     /// Seed of the synthetic actor's look and behaviour.
     pub seed: u64,
+    /// Seed of the synthetic actor's room (light, background) instead of `seed`'s.
+    pub stage_seed: Option<u64>,
     /// Side of the synthetic camera's frames.
     pub size: usize,
     /// Frame rate of image folders.
@@ -341,7 +348,16 @@ pub struct SourceOptions {
 
 impl Default for SourceOptions {
     fn default() -> Self {
-        Self { pace: Pace::RealTime, seconds: 60.0, script: None, rest_s: 0.0, seed: 0, size: 160, folder_fps: 30.0 }
+        Self {
+            pace: Pace::RealTime,
+            seconds: 60.0,
+            script: None,
+            rest_s: 0.0,
+            seed: 0,
+            stage_seed: None,
+            size: 160,
+            folder_fps: 30.0,
+        }
     }
 }
 
@@ -355,7 +371,8 @@ pub fn open(spec: &str, o: &SourceOptions) -> Result<Box<dyn FrameSource>, Sourc
                 if arg.is_empty() { 90_000 } else { arg.parse().map_err(|_| SourceError::Unknown(spec.into()))? };
             let script =
                 o.script.clone().unwrap_or_else(|| Script::random(o.seconds - o.rest_s, o.seed)).delayed(o.rest_s);
-            Ok(Box::new(SyntheticSource::new(subject, o.seed, &script, o.seconds, o.size, o.pace)))
+            let actor = Actor::staged(subject, o.seed, o.stage_seed.unwrap_or(o.seed), &script);
+            Ok(Box::new(SyntheticSource::with_actor(actor, subject, o.seconds, o.size, o.pace)))
         }
         "frames" if !arg.is_empty() => Ok(Box::new(FolderSource::open(Path::new(arg), o.folder_fps, o.pace)?)),
         "replay" if !arg.is_empty() => Ok(Box::new(ReplaySource::open(Path::new(arg), o.pace)?)),

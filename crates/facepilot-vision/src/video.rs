@@ -18,6 +18,19 @@ use crate::source::{Frame, FrameSource, Pace, SourceError};
 /// The rate frames are resampled to: the model's window.
 pub const VIDEO_FPS: f64 = facepilot_data::clip::FPS as f64;
 
+/// Starts the ffmpeg that `cmd` sets up; no ffmpeg on PATH is a clear error naming `path`.
+pub(crate) fn spawn_ffmpeg(cmd: &mut Command, path: &Path) -> Result<Child, SourceError> {
+    cmd.spawn().map_err(|e| SourceError::Video {
+        path: path.to_path_buf(),
+        message: match e.kind() {
+            std::io::ErrorKind::NotFound => {
+                "ffmpeg is not installed (not on PATH); scripts/setup.sh installs it".into()
+            }
+            _ => format!("starting ffmpeg: {e}"),
+        },
+    })
+}
+
 /// How long to wait for ffmpeg's next frame before calling the file broken (a slow first
 /// decode of a large file takes well under this).
 const FRAME_TIMEOUT: Duration = Duration::from_secs(20);
@@ -78,23 +91,19 @@ impl VideoSource {
         if !path.is_file() {
             return Err(SourceError::Io { path: path.to_path_buf(), message: "no such file".into() });
         }
-        let mut child = Command::new("ffmpeg")
-            .args(["-nostdin", "-nostats", "-hide_banner", "-loglevel", "info", "-i"])
-            .arg(path)
-            // The first video stream, every decoded frame as it is (no rate conversion: we
-            // resample by the frames' own times), as raw RGB.
-            .args(["-map", "0:v:0", "-an", "-sn", "-dn", "-vf", "showinfo=checksum=0", "-fps_mode", "passthrough"])
-            .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "pipe:1"])
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(|e| match e.kind() {
-                std::io::ErrorKind::NotFound => {
-                    err("ffmpeg is not installed (not on PATH); scripts/setup.sh installs it".into())
-                }
-                _ => err(format!("starting ffmpeg: {e}")),
-            })?;
+        let mut child = spawn_ffmpeg(
+            Command::new("ffmpeg")
+                .args(["-nostdin", "-nostats", "-hide_banner", "-loglevel", "info", "-i"])
+                .arg(path)
+                // The first video stream, every decoded frame as it is (no rate conversion: we
+                // resample by the frames' own times), as raw RGB.
+                .args(["-map", "0:v:0", "-an", "-sn", "-dn", "-vf", "showinfo=checksum=0", "-fps_mode", "passthrough"])
+                .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "pipe:1"])
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped()),
+            path,
+        )?;
         let (Some(stdout), Some(stderr)) = (child.stdout.take(), child.stderr.take()) else {
             let _ = child.kill();
             return Err(err("ffmpeg's pipes did not open".into()));

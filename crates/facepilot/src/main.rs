@@ -24,6 +24,9 @@ enum Command {
     Gen(cmd::generate::GenArgs),
     /// Train the GBA network on a data folder (early stopping, checkpoints, k-fold).
     Train(cmd::train::TrainArgs),
+    /// Personal enrollment: a guided session of your own gestures (or a labelled recording)
+    /// fine-tunes a model of your face, with a profile calibrated on your rest.
+    Enroll(cmd::enroll::EnrollArgs),
     /// Evaluate a model on a data folder: accuracy, per-class table, confusion matrix, curves.
     Eval(cmd::eval::EvalArgs),
     /// Score a labelled recording (a real video): face found, commands right, wrong and
@@ -57,6 +60,7 @@ fn main() -> std::process::ExitCode {
         Command::Bench(a) => cmd::bench::run(a),
         Command::Gen(a) => cmd::generate::run(a),
         Command::Train(a) => cmd::train::run(a),
+        Command::Enroll(a) => cmd::enroll::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::EvalVideo(a) => cmd::eval_video::run(a),
         Command::Sim(a) => cmd::sim::run(a),

@@ -8,13 +8,12 @@ use std::process::{Command, Stdio};
 use facepilot_data::actor::{Actor, Script};
 use facepilot_gestures::CLASSES;
 
+mod common;
+
 fn manifest_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn model_dir() -> PathBuf {
-    manifest_dir().join("../../models/default")
-}
 
 /// ffmpeg is there (CI installs it with scripts/setup.sh: missing there is a failure).
 fn have_ffmpeg() -> bool {
@@ -27,18 +26,7 @@ fn have_ffmpeg() -> bool {
 }
 
 fn eval_video(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_facepilot"))
-        .arg("eval-video")
-        .arg("--model")
-        .arg(model_dir())
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    common::run_on_shipped_model("eval-video", args)
 }
 
 /// `eval-video --calibrate 0 --json` on a video and its labels, which must succeed.

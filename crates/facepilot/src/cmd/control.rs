@@ -9,7 +9,6 @@ use anyhow::{Context, Result};
 use clap::Args;
 use crossterm::event::{Event, EventStream, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use crossterm::{cursor, execute, terminal};
-use facepilot_protocol::bindings::Profile;
 use facepilot_protocol::{AckStatus, Client, ClientEvent, Command};
 use facepilot_vision::{FaceMode, Monitor, Pace, Pipeline, SourceOptions, StopButton};
 
@@ -31,7 +30,8 @@ pub struct ControlArgs {
     /// The model folder.
     #[arg(long, default_value = "models/default")]
     model: PathBuf,
-    /// A bindings profile (TOML); default: DESIGN §2.
+    /// A bindings profile (TOML); default: the model folder's profile.toml if it has one (an
+    /// enrollment writes it), else DESIGN §2.
     #[arg(long)]
     profile: Option<PathBuf>,
     /// Seconds of calibration on the user's resting face first (keep a neutral face): gestures
@@ -201,10 +201,7 @@ async fn drive(mut client: Client, addr: &str) -> Result<()> {
 fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) -> Result<()> {
     facepilot_model::infer::set_threads(1);
     let (config, net) = facepilot_model::folder::load(&a.model)?;
-    let profile = match &a.profile {
-        Some(p) => Profile::load(p).with_context(|| format!("loading {}", p.display()))?,
-        None => Profile::default(),
-    };
+    let profile = super::profile_for(a.profile.as_deref(), &a.model)?;
     let opts = SourceOptions {
         pace: if a.fast { Pace::Fast } else { Pace::RealTime },
         seconds: a.duration.unwrap_or(60.0) as f32,

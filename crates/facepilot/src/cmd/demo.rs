@@ -10,7 +10,6 @@ use anyhow::{Context, Result};
 use clap::Args;
 use facepilot_data::actor::Script;
 use facepilot_demo::{Pilot, Summary, summarise};
-use facepilot_protocol::bindings::Profile;
 use facepilot_protocol::server::ServerConfig;
 use facepilot_protocol::{Client, ClientConfig};
 use facepilot_sim::{Arena, World, server::start};
@@ -51,7 +50,8 @@ pub struct DemoArgs {
     /// The model folder.
     #[arg(long, default_value = "models/default")]
     model: PathBuf,
-    /// A bindings profile (TOML); default: DESIGN §2.
+    /// A bindings profile (TOML); default: the model folder's profile.toml if it has one (an
+    /// enrollment writes it), else DESIGN §2.
     #[arg(long)]
     profile: Option<PathBuf>,
     /// Seconds of calibration on the user's resting face first: gestures that face already
@@ -68,6 +68,16 @@ pub struct DemoArgs {
     /// Seed of the actor's look and behaviour.
     #[arg(long, default_value_t = 7)]
     seed: u64,
+    /// Seed of the actor's room (light, background, camera noise) apart from its behaviour's
+    /// (--seed): the same person in the same room doing something else, or in another room.
+    #[arg(long)]
+    stage_seed: Option<u64>,
+    /// Move the camera: the face this many times as large (e.g. 1.2 closer, 0.8 further).
+    #[arg(long, default_value_t = 1.0)]
+    camera_zoom: f32,
+    /// Move the camera: where the face's centre is, as fractions of the frame (x,y).
+    #[arg(long, value_delimiter = ',', num_args = 2, value_name = "X,Y")]
+    camera_at: Option<Vec<f32>>,
     /// Frames as fast as they can be processed instead of 30 FPS (latencies then mean little).
     #[arg(long)]
     fast: bool,
@@ -125,10 +135,7 @@ fn drive(
     // One core for the recognizer, the other for the actor's renderer, the link and the sim.
     facepilot_model::infer::set_threads(1);
     let (config, net) = facepilot_model::folder::load(&a.model)?;
-    let profile = match &a.profile {
-        Some(p) => Profile::load(p).with_context(|| format!("loading {}", p.display()))?,
-        None => Profile::default(),
-    };
+    let profile = super::profile_for(a.profile.as_deref(), &a.model)?;
     let mode = match a.face {
         FaceArg::Detector => FaceMode::Detector,
         FaceArg::Truth => FaceMode::Truth,
@@ -145,7 +152,19 @@ fn drive(
     let script = script.delayed(calibration_s as f32);
     let seconds = a.duration.unwrap_or(if pilot.is_some() { 180.0 } else { script.duration_s() as f64 + 1.0 });
     let pace = if a.fast { Pace::Fast } else { Pace::RealTime };
-    let mut source = SyntheticSource::new(a.subject, a.seed, &script, seconds as f32, 160, pace);
+    let mut actor = facepilot_data::actor::Actor::staged(a.subject, a.seed, a.stage_seed.unwrap_or(a.seed), &script);
+    if a.camera_zoom != 1.0 || a.camera_at.is_some() {
+        anyhow::ensure!((0.5..=2.0).contains(&a.camera_zoom), "--camera-zoom {} must be in [0.5, 2]", a.camera_zoom);
+        let at = a.camera_at.as_deref().map_or((0.5, 0.5), |v| (v[0], v[1]));
+        anyhow::ensure!(
+            (0.3..=0.7).contains(&at.0) && (0.3..=0.7).contains(&at.1),
+            "--camera-at {},{}: keep the face in view (each in [0.3, 0.7])",
+            at.0,
+            at.1
+        );
+        actor.move_camera(a.camera_zoom, at);
+    }
+    let mut source = SyntheticSource::with_actor(actor, a.subject, seconds as f32, 160, pace);
     let quiet = a.quiet;
     if !quiet {
         eprintln!("simulator on {addr}; {}; model {}; face: {:?}", source.describe(), a.model.display(), a.face);

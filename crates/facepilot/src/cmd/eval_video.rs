@@ -8,7 +8,6 @@ use anyhow::{Context, Result};
 use clap::Args;
 use facepilot_demo::labelled::{EventRecord, FrameRecord, RecordingScore, score};
 use facepilot_model::infer::argmax;
-use facepilot_protocol::bindings::Profile;
 use facepilot_vision::labels::Labels;
 use facepilot_vision::{Event, FaceMode, Pace, Pipeline, SourceOptions};
 
@@ -27,7 +26,8 @@ pub struct EvalVideoArgs {
     /// The model folder.
     #[arg(long, default_value = "models/default")]
     model: PathBuf,
-    /// A bindings profile (TOML); default: DESIGN §2.
+    /// A bindings profile (TOML); default: the model folder's profile.toml if it has one (an
+    /// enrollment writes it), else DESIGN §2.
     #[arg(long)]
     profile: Option<PathBuf>,
     /// Seconds of calibration on the resting face first, as `control` does (0: none).
@@ -45,10 +45,7 @@ pub struct EvalVideoArgs {
 pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
     facepilot_model::infer::set_threads(1);
     let (config, net) = facepilot_model::folder::load(&a.model)?;
-    let profile = match &a.profile {
-        Some(p) => Profile::load(p).with_context(|| format!("loading {}", p.display()))?,
-        None => Profile::default(),
-    };
+    let profile = super::profile_for(a.profile.as_deref(), &a.model)?;
     let classes = config.classes();
     let labels = Labels::read(&a.labels, &classes)?;
     let spec = match (&a.video, &a.source) {

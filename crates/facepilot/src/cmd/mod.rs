@@ -5,6 +5,7 @@ pub mod bench_faults;
 pub mod bench_live;
 pub mod control;
 pub mod demo;
+pub mod enroll;
 pub mod eval;
 pub mod eval_video;
 pub mod generate;
@@ -18,6 +19,7 @@ pub mod train;
 pub mod window;
 
 use clap::Args;
+use facepilot_protocol::bindings::Profile;
 
 /// Flags every subcommand takes the same way.
 #[derive(Args, Debug, Clone)]
@@ -113,6 +115,18 @@ pub fn default_client_name() -> String {
         .filter(|h| !h.is_empty())
         .unwrap_or_else(|| "host".into());
     format!("facepilot-{host}-{}", std::process::id())
+}
+
+/// The bindings profile a session uses: `--profile` when given, else the model folder's own
+/// `profile.toml` (an enrollment writes one), else DESIGN §2's default.
+pub fn profile_for(explicit: Option<&std::path::Path>, model: &std::path::Path) -> anyhow::Result<Profile> {
+    use anyhow::Context;
+    let own = model.join("profile.toml");
+    match explicit {
+        Some(p) => Profile::load(p).with_context(|| format!("loading {}", p.display())),
+        None if own.is_file() => Profile::load(&own).with_context(|| format!("loading the model's {}", own.display())),
+        None => Ok(Profile::default()),
+    }
 }
 
 /// A multi-threaded tokio runtime for the network subcommands.

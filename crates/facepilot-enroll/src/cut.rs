@@ -1,0 +1,205 @@
+//! Training clips from a recorded session: each gesture span's clip is centred on its apex —
+//! the frame whose features (the recognizer's own, per frame) are farthest from the resting
+//! face's — and the neutral spans (rest, talk, looking around, between prompts, `other`) are cut
+//! into overlapping clips. One repetition of each gesture, and a share of the neutral clips, are
+//! held out to stop training and to report on.
+
+use facepilot_gestures::normalise_into;
+use facepilot_model::Gba;
+use facepilot_model::engine::FrameEngine;
+use facepilot_train::Clip;
+use facepilot_vision::labels::{Label, Labels};
+use rayon::prelude::*;
+
+/// Frames of a cut clip: a window (15 frames at the shipped sampling) with room to move.
+pub const CLIP_FRAMES: usize = 24;
+/// Frames between two neutral clips' starts.
+pub const NEUTRAL_STEP: usize = 20;
+/// Every this many neutral clips, one is held out.
+pub const NEUTRAL_HOLDOUT_EVERY: usize = 5;
+
+/// A personal clip and whether it is held out.
+#[derive(Debug, Clone)]
+pub struct Cut {
+    /// The clip (label: index into the classes given to [`cut`]).
+    pub clip: Clip,
+    /// Held out for validation and the report.
+    pub held_out: bool,
+    /// The repetition of its gesture (0-based), `None` for neutral clips.
+    pub rep: Option<usize>,
+}
+
+/// Why a session cannot be cut into clips.
+#[derive(Debug, thiserror::Error)]
+pub enum CutError {
+    /// No labelled span has a face.
+    #[error("no labelled frame has a face: nothing to learn from")]
+    NoFaces,
+    /// A span lies past the end of the recording.
+    #[error("the label {label} at {start_s}–{end_s} s lies past the recording's end ({end_of_recording_s:.2} s)")]
+    PastTheEnd {
+        /// Its label.
+        label: String,
+        /// Start, s.
+        start_s: f64,
+        /// End, s.
+        end_s: f64,
+        /// The recording's length, s.
+        end_of_recording_s: f64,
+    },
+    /// No neutral frame to measure change from.
+    #[error("no neutral (or `other`) span with a face: the resting face is needed to find each gesture's apex")]
+    NoRest,
+}
+
+/// The class a label teaches: a gesture, or `neutral` for `neutral` and `other`; `None` for no face.
+fn taught(label: &Label) -> Option<&str> {
+    match label {
+        Label::Class(c) => Some(c),
+        Label::Other => Some("neutral"),
+        Label::NoFace => None,
+    }
+}
+
+/// A clip of `crops[start..start + CLIP_FRAMES]`, a frame without a face filled by its nearest
+/// neighbour with one; `None` when the stretch has no face at all.
+fn clip_at(crops: &[Option<Vec<u8>>], start: usize, label: usize, id: String, apex: Option<f32>) -> Option<Clip> {
+    let end = (start + CLIP_FRAMES).min(crops.len());
+    let have: Vec<usize> = (start..end).filter(|&i| crops[i].is_some()).collect();
+    if have.is_empty() {
+        return None;
+    }
+    let frames = (start..end)
+        .map(|i| {
+            let j = *have.iter().min_by_key(|&&j| j.abs_diff(i)).unwrap_or(&i);
+            crops[j].clone().unwrap_or_default()
+        })
+        .collect();
+    Some(Clip { label, clip_id: id, subject: Some("user".into()), condition: None, apex, active: None, frames })
+}
+
+/// The frame of `lo..hi` (with a face) whose features are farthest from `rest`, after a
+/// three-frame mean.
+fn apex_of(features: &[Option<Vec<f32>>], rest: &[f32], lo: usize, hi: usize) -> Option<usize> {
+    let dist: Vec<Option<f32>> = (lo..hi)
+        .map(|i| features[i].as_ref().map(|f| f.iter().zip(rest).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt()))
+        .collect();
+    (0..dist.len())
+        .filter(|&k| dist[k].is_some())
+        .map(|k| {
+            let near: Vec<f32> = dist[k.saturating_sub(1)..(k + 2).min(dist.len())].iter().flatten().copied().collect();
+            (k, near.iter().sum::<f32>() / near.len() as f32)
+        })
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(k, _)| lo + k)
+}
+
+/// Cuts the session's clips; `classes` are the model's (labels must be among them, `other`
+/// or `none`), `net` gives the per-frame features that find each gesture's apex.
+pub fn cut(
+    crops: &[Option<Vec<u8>>],
+    size: usize,
+    labels: &Labels,
+    classes: &[String],
+    net: &Gba,
+) -> Result<Vec<Cut>, CutError> {
+    let fps = f64::from(facepilot_data::clip::FPS);
+    let end_of_recording_s = crops.len() as f64 / fps;
+    if let Some(s) = labels.spans.iter().find(|s| s.start_s >= end_of_recording_s - 1e-6) {
+        return Err(CutError::PastTheEnd {
+            label: s.label.to_string(),
+            start_s: s.start_s,
+            end_s: s.end_s,
+            end_of_recording_s,
+        });
+    }
+    let frame_range =
+        |a: f64, b: f64| ((a * fps).round() as usize).min(crops.len())..((b * fps).round() as usize).min(crops.len());
+    let neutral = classes.iter().position(|c| c == "neutral");
+    // Features of every labelled frame with a face.
+    let mut wanted = vec![false; crops.len()];
+    for s in &labels.spans {
+        if taught(&s.label).is_some() {
+            frame_range(s.start_s, s.end_s).for_each(|i| wanted[i] = true);
+        }
+    }
+    let engine = FrameEngine::new(net);
+    let features: Vec<Option<Vec<f32>>> = crops
+        .par_iter()
+        .zip(&wanted)
+        .map_init(
+            || vec![0.0f32; 3 * size * size],
+            |buf, (c, &w)| {
+                let c = c.as_ref().filter(|_| w)?;
+                normalise_into(c, size, buf);
+                Some(engine.frame(buf, size))
+            },
+        )
+        .collect();
+    if features.iter().all(Option::is_none) {
+        return Err(CutError::NoFaces);
+    }
+    // The resting face: the mean feature of the neutral frames.
+    let mut rest: Vec<f32> = Vec::new();
+    let mut n_rest = 0usize;
+    for s in labels.spans.iter().filter(|s| taught(&s.label) == Some("neutral")) {
+        for f in frame_range(s.start_s, s.end_s).filter_map(|i| features[i].as_ref()) {
+            if rest.is_empty() {
+                rest = vec![0.0; f.len()];
+            }
+            rest.iter_mut().zip(f).for_each(|(r, v)| *r += v);
+            n_rest += 1;
+        }
+    }
+    if n_rest == 0 {
+        return Err(CutError::NoRest);
+    }
+    rest.iter_mut().for_each(|r| *r /= n_rest as f32);
+
+    let mut reps_of: std::collections::HashMap<String, usize> = Default::default();
+    let mut out = Vec::new();
+    let mut neutral_clips = 0usize;
+    for s in &labels.spans {
+        let Some(name) = taught(&s.label) else { continue };
+        let Some(label) = classes.iter().position(|c| c == name) else { continue };
+        let r = frame_range(s.start_s, s.end_s);
+        if Some(label) == neutral {
+            let mut start = r.start;
+            while start + CLIP_FRAMES / 2 < r.end {
+                // A short span still gives a clip, filled from its own frames' ends.
+                let from = start.min(r.end.saturating_sub(CLIP_FRAMES).max(r.start));
+                let slice: Vec<Option<Vec<u8>>> =
+                    (from..from + CLIP_FRAMES).map(|i| if i < r.end { crops[i].clone() } else { None }).collect();
+                if let Some(clip) = clip_at(&slice, 0, label, format!("neutral_{:.2}s", from as f64 / fps), None) {
+                    out.push(Cut {
+                        clip,
+                        held_out: neutral_clips % NEUTRAL_HOLDOUT_EVERY == NEUTRAL_HOLDOUT_EVERY - 1,
+                        rep: None,
+                    });
+                    neutral_clips += 1;
+                }
+                start += NEUTRAL_STEP;
+            }
+            continue;
+        }
+        let Some(apex) = apex_of(&features, &rest, r.start, r.end) else { continue };
+        let start = apex.saturating_sub(CLIP_FRAMES / 2).min(crops.len().saturating_sub(CLIP_FRAMES));
+        let rep = reps_of.entry(name.to_string()).or_default();
+        let id = format!("{name}_{}", *rep + 1);
+        if let Some(clip) = clip_at(crops, start, label, id, Some((apex - start) as f32)) {
+            out.push(Cut { clip, held_out: false, rep: Some(*rep) });
+            *rep += 1;
+        }
+    }
+    // Hold out each gesture's last repetition, when it has more than one.
+    for c in out.iter_mut() {
+        if let Some(rep) = c.rep {
+            let name = &classes[c.clip.label];
+            c.held_out = reps_of[name] > 1 && rep + 1 == reps_of[name];
+        }
+    }
+    if out.is_empty() {
+        return Err(CutError::NoFaces);
+    }
+    Ok(out)
+}

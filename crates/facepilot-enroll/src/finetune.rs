@@ -1,0 +1,419 @@
+//! The personal model: the shipped network fine-tuned on a session's clips (strong
+//! augmentation, synthetic replay of every class, early stopping on the held-out repetitions),
+//! written as a model folder like `models/default` with a report on the held-out repetitions and
+//! a profile whose thresholds were calibrated on the user's own rest.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use facepilot_model::engine::FastGba;
+use facepilot_model::{Gba, GbaConfig};
+use facepilot_protocol::bindings::Profile;
+use facepilot_train::eval::Evaluation;
+use facepilot_train::{Clip, ClipSet, Init, Progress, RunData, Sampling, TrainOptions, predict_windows, train_run};
+use facepilot_vision::labels::{Label, Labels};
+use facepilot_vision::stream::StreamingRecognizer;
+use serde::Serialize;
+
+use crate::cut::{Cut, cut};
+use crate::replay::replay_clips;
+
+/// Steps an epoch takes at least (a short session's clips make only a few batches).
+pub const MIN_STEPS: usize = 8;
+
+/// How the personal model is trained.
+#[derive(Debug, Clone)]
+pub struct EnrollOptions {
+    /// Most epochs (early stopping usually ends sooner).
+    pub epochs: usize,
+    /// Epochs without a better held-out loss before stopping.
+    pub patience: usize,
+    /// Peak learning rate.
+    pub lr: f64,
+    /// Synthetic subjects whose clips of every class are replayed in training.
+    pub replay_subjects: usize,
+    /// Times each personal gesture clip is repeated in an epoch (they are few).
+    pub gesture_repeat: usize,
+    /// Seed of replay, sampling and augmentation.
+    pub seed: u64,
+    /// Custom classes the base model does not know, added after its own (the labels teach them).
+    pub new_classes: Vec<String>,
+}
+
+impl Default for EnrollOptions {
+    fn default() -> Self {
+        Self {
+            epochs: 10,
+            patience: 3,
+            lr: 3e-4,
+            replay_subjects: 6,
+            gesture_repeat: 6,
+            seed: 0,
+            new_classes: Vec::new(),
+        }
+    }
+}
+
+/// Why a personal model could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum EnrollError {
+    /// The session's clips.
+    #[error(transparent)]
+    Cut(#[from] crate::cut::CutError),
+    /// Loading the base model.
+    #[error(transparent)]
+    Model(#[from] facepilot_model::ModelError),
+    /// Training.
+    #[error(transparent)]
+    Train(#[from] facepilot_train::TrainError),
+    /// A file of the model folder.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// Something the session lacks.
+    #[error("{0}")]
+    Session(String),
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> EnrollError + '_ {
+    move |e| EnrollError::Io { path: path.to_path_buf(), message: e.to_string() }
+}
+
+/// What an enrollment produced, for people (`enroll.json` in the model folder).
+#[derive(Debug, Clone, Serialize)]
+pub struct EnrollReport {
+    /// Personal clips per class (training + held out).
+    pub personal_clips: std::collections::BTreeMap<String, usize>,
+    /// Held-out personal clips.
+    pub held_out: usize,
+    /// Synthetic replay clips.
+    pub replay_clips: usize,
+    /// Held-out accuracy of the model it started from.
+    pub base_accuracy: f64,
+    /// Held-out accuracy of the personal model.
+    pub accuracy: f64,
+    /// Its epochs, and the best one.
+    pub epochs: usize,
+    /// The best epoch (its weights were kept).
+    pub best_epoch: usize,
+    /// Seconds spent training.
+    pub train_seconds: f64,
+    /// What calibration on the user's rest set in the profile.
+    pub calibration: Vec<String>,
+}
+
+/// The personal model from a session: `crops` (per frame, 30 FPS, `None` without a face) and its
+/// `labels`, fine-tuned from the model folder `base`, written to `out` as a model folder.
+/// `profile` is the profile whose bindings the personal one keeps (its thresholds are
+/// calibrated anew). `progress` hears the training's steps and epochs.
+#[allow(clippy::too_many_arguments)]
+pub fn enroll_model(
+    crops: &[Option<Vec<u8>>],
+    size: usize,
+    labels: &Labels,
+    base: &Path,
+    profile: &Profile,
+    out: &Path,
+    opts: &EnrollOptions,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<EnrollReport, EnrollError> {
+    let run_dir = out.join("run");
+    std::fs::create_dir_all(&run_dir).map_err(io(&run_dir))?;
+    let (base_config, base_net) = facepilot_model::folder::load(base)?;
+    if size != base_config.image_size {
+        return Err(EnrollError::Session(format!("crops are {size}² but the model takes {}²", base_config.image_size)));
+    }
+    let mut classes = base_config.classes();
+    classes.extend(opts.new_classes.iter().cloned());
+    let cuts = cut(crops, size, labels, &classes, &base_net)?;
+    let sampling = Sampling { frames: base_config.frames, stride: base_config.frame_stride };
+    // A custom class: the base network widened by a classifier row per new class, imprinted
+    // from the class's own training clips.
+    let widened = run_dir.join("base.safetensors");
+    let (config, net) = if opts.new_classes.is_empty() {
+        (base_config, base_net)
+    } else {
+        let k = base_config.num_classes;
+        let rows: Vec<(Vec<f32>, f32)> = (0..opts.new_classes.len())
+            .map(|j| {
+                let mine: Vec<&Clip> =
+                    cuts.iter().filter(|c| c.clip.label == k + j && !c.held_out).map(|c| &c.clip).collect();
+                imprint(&base_net, &mine, sampling, size).ok_or_else(|| {
+                    EnrollError::Session(format!("no clip of the new class {:?} to learn it from", opts.new_classes[j]))
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        facepilot_model::folder::with_new_classes(base, &opts.new_classes, Some(&rows), &widened)?;
+        facepilot_model::folder::load(&widened)?
+    };
+    let base = if opts.new_classes.is_empty() { base.to_path_buf() } else { widened.clone() };
+    let mut personal_clips = std::collections::BTreeMap::new();
+    for c in &cuts {
+        *personal_clips.entry(classes[c.clip.label].clone()).or_insert(0) += 1;
+    }
+    let gestures = cuts.iter().filter(|c| c.rep.is_some()).count();
+    if gestures == 0 {
+        return Err(EnrollError::Session("no gesture span with a face: nothing to enrol".into()));
+    }
+    let replay = replay_clips(&classes, opts.replay_subjects, size, opts.seed);
+    let replay_n = replay.len();
+    let mut set = ClipSet { classes: classes.clone(), size, clips: Vec::new(), skipped: Vec::new() };
+    let (mut train, mut val) = (Vec::new(), Vec::new());
+    for Cut { clip, held_out, rep } in cuts {
+        let i = set.clips.len();
+        set.clips.push(clip);
+        if held_out {
+            val.push(i);
+        } else {
+            let times = if rep.is_some() { opts.gesture_repeat.max(1) } else { 1 };
+            train.extend(std::iter::repeat_n(i, times));
+        }
+    }
+    // Without a held-out repetition (one rep per gesture) early stopping watches the training clips.
+    if val.is_empty() {
+        val = train.clone();
+        val.dedup();
+    }
+    for clip in replay {
+        train.push(set.clips.len());
+        set.clips.push(clip);
+    }
+    let readout = config.readout();
+    let held_out_eval = |net: &Gba| {
+        let fast = FastGba::new(net);
+        let logits = predict_windows(&fast, &set, sampling, &val, 16, &readout);
+        Evaluation::compute(&set, &val, &logits)
+    };
+    let base_eval = held_out_eval(&net);
+
+    let t_opts = TrainOptions {
+        epochs: opts.epochs,
+        patience: opts.patience,
+        batch: 16,
+        lr: opts.lr,
+        seed: opts.seed,
+        augment: true,
+        // A short session is a handful of batches: an epoch takes at least MIN_STEPS steps.
+        steps_per_epoch: train.len().div_ceil(16).max(MIN_STEPS),
+        pretrain_epochs: 0,
+        idle_windows: 0.0,
+        shards: 2,
+        neutral_weight: 1.0,
+    };
+    let t0 = Instant::now();
+    let weights = facepilot_model::folder::weights_of(&base)?;
+    let outcome = train_run(
+        RunData { set: &set, train: &train, val_set: &set, val: &val },
+        &config,
+        &t_opts,
+        &run_dir,
+        Init::Model(weights),
+        progress,
+    )?;
+    let train_seconds = t0.elapsed().as_secs_f64();
+    let model_path = out.join("model.safetensors");
+    outcome.best.save(&config, &model_path)?;
+    let eval = held_out_eval(&outcome.best);
+    write_report(out, &eval, &outcome.state.history)?;
+
+    // The profile: the user's bindings, thresholds calibrated on their rest with the new model.
+    let (profile, calibration) = calibrated_profile(crops, labels, &config, &outcome.best, profile);
+    let pp = out.join("profile.toml");
+    std::fs::write(&pp, profile.to_toml()).map_err(io(&pp))?;
+    let report = EnrollReport {
+        personal_clips,
+        held_out: val.len(),
+        replay_clips: replay_n,
+        base_accuracy: base_eval.accuracy,
+        accuracy: eval.accuracy,
+        epochs: outcome.state.epochs_done,
+        best_epoch: outcome.state.best_epoch,
+        train_seconds,
+        calibration,
+    };
+    let rp = out.join("enroll.json");
+    std::fs::write(&rp, serde_json::to_string_pretty(&report).unwrap_or_default()).map_err(io(&rp))?;
+    // The run folder's checkpoints are the same weights again: keep only its metrics.
+    for f in ["best.safetensors", "last.safetensors", "config.json", "base.safetensors"] {
+        let _ = std::fs::remove_file(run_dir.join(f));
+    }
+    Ok(report)
+}
+
+/// A new class's classifier row and bias imprinted from its clips (after Qi et al., "Low-shot
+/// learning with imprinted weights", 2018): the row points along the clips' mean context vector
+/// (the input of the classifier), as long as the old rows are on average; the bias puts the
+/// class's mean logit on its own clips one above the old classes' best, so it starts out
+/// winning on them and training has a margin to refine rather than a class to find. `None`
+/// without a clip.
+fn imprint(net: &Gba, clips: &[&Clip], sampling: Sampling, size: usize) -> Option<(Vec<f32>, f32)> {
+    use burn::prelude::*;
+    if clips.is_empty() {
+        return None;
+    }
+    let device = facepilot_model::infer::cpu();
+    let per = sampling.frames * 3 * size * size;
+    let mut x = vec![0.0f32; clips.len() * per];
+    for (dst, c) in x.chunks_exact_mut(per).zip(clips) {
+        sampling.fill(c, size, sampling.eval_start(c), dst);
+    }
+    let clip = Tensor::<5>::from_data(
+        burn::tensor::TensorData::new(x, [clips.len(), sampling.frames, 3, size, size]),
+        &device,
+    );
+    let trace = net.forward_trace(clip);
+    let context = facepilot_model::infer::rows(trace.context);
+    let logits = facepilot_model::infer::rows(trace.logits);
+    let d = context[0].len();
+    let mean: Vec<f32> = (0..d).map(|i| context.iter().map(|c| c[i]).sum::<f32>() / context.len() as f32).collect();
+    let norm = mean.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-6);
+    // The old rows' mean length (the classifier keeps PyTorch's `[out, in]`).
+    let w = facepilot_model::infer::values(net.fc.weight.val());
+    let k = w.len() / d;
+    let old_len = w.chunks_exact(d).map(|r| r.iter().map(|v| v * v).sum::<f32>().sqrt()).sum::<f32>() / k as f32;
+    let row: Vec<f32> = mean.iter().map(|v| v / norm * old_len).collect();
+    let best_old = logits.iter().map(|l| l.iter().copied().fold(f32::MIN, f32::max)).sum::<f32>() / logits.len() as f32;
+    let along =
+        context.iter().map(|c| c.iter().zip(&row).map(|(a, b)| a * b).sum::<f32>()).sum::<f32>() / context.len() as f32;
+    Some((row, best_old + 1.0 - along))
+}
+
+fn write_report(out: &Path, eval: &Evaluation, history: &[facepilot_train::EpochRecord]) -> Result<(), EnrollError> {
+    let w = |name: &str, text: String| {
+        let p = out.join(name);
+        std::fs::write(&p, text).map_err(io(&p))
+    };
+    w("report.md", format!("# Personal model: the held-out repetitions\n\n{}", eval.markdown()))?;
+    w("report.json", serde_json::to_string_pretty(eval).unwrap_or_default())?;
+    w("confusion.csv", eval.confusion_csv())?;
+    facepilot_train::plot::confusion_png(eval, &out.join("confusion.png"))?;
+    facepilot_train::plot::curves_png(history, &out.join("curves.png"))?;
+    Ok(())
+}
+
+/// A threshold lowered for a gesture the user's own repetitions reach only weakly stays this far
+/// above what their rest reached.
+pub const REST_CLEARANCE: f32 = 0.15;
+/// … and this far below the weakest repetition's peak.
+pub const BELOW_WEAKEST: f32 = 0.1;
+/// … and never below this.
+pub const LOWEST_THRESHOLD: f32 = 0.4;
+
+/// Each class's highest probability over `crops[a..b]` as the event stage's vote sees it: the
+/// most that `votes` of any `window` consecutive frames all reach (the profile's 3 of 5), so a
+/// lone frame's spike, which fires nothing live, sets no threshold. Streamed as live (the window
+/// refills after a frame without a face).
+fn span_peaks(
+    rec: &mut StreamingRecognizer,
+    crops: &[Option<Vec<u8>>],
+    (a, b): (usize, usize),
+    k: usize,
+    (votes, window): (usize, usize),
+) -> Vec<f32> {
+    rec.reset();
+    let mut peaks = vec![0.0f32; k];
+    let mut recent: std::collections::VecDeque<Vec<f32>> = Default::default();
+    for c in &crops[a.min(crops.len())..b.min(crops.len())] {
+        let Some(p) = c.as_ref().and_then(|c| rec.push(c)) else {
+            if c.is_none() {
+                rec.reset();
+                recent.clear();
+            }
+            continue;
+        };
+        recent.push_back(p);
+        if recent.len() > window.max(1) {
+            recent.pop_front();
+        }
+        if recent.len() >= votes.max(1) {
+            for (g, peak) in peaks.iter_mut().enumerate() {
+                let mut v: Vec<f32> = recent.iter().map(|p| p[g]).collect();
+                v.sort_by(|x, y| y.total_cmp(x));
+                *peak = peak.max(v[votes.max(1) - 1]);
+            }
+        }
+    }
+    peaks
+}
+
+/// `base`'s bindings and events with the thresholds set from the user's own session as the new
+/// model reads it: a gesture their rest (every neutral and `other` span) already scores gets a
+/// threshold above that, as `--calibrate` does ([`facepilot_vision::calibrate`]); a gesture
+/// whose weakest repetition barely reaches its threshold gets a lower one, kept
+/// [`REST_CLEARANCE`] above the rest. Also what changed, in words.
+fn calibrated_profile(
+    crops: &[Option<Vec<u8>>],
+    labels: &Labels,
+    config: &GbaConfig,
+    net: &Gba,
+    base: &Profile,
+) -> (Profile, Vec<String>) {
+    use facepilot_vision::calibrate::{CAP, MARGIN};
+    let classes = config.classes();
+    let k = classes.len();
+    let mut profile = base.clone();
+    profile.classes = classes.clone();
+    if profile.name == "default" {
+        profile.name = "personal".into();
+    }
+    let mut rec = StreamingRecognizer::new(config.clone(), net);
+    let fps = f64::from(facepilot_data::clip::FPS);
+    let frames =
+        |s: &facepilot_vision::labels::Span| ((s.start_s * fps).round() as usize, (s.end_s * fps).round() as usize);
+    let vote = (base.events.votes, base.events.window);
+    let mut rest = vec![0.0f32; k];
+    let mut weakest: Vec<Option<f32>> = vec![None; k];
+    for s in &labels.spans {
+        let (a, b) = frames(s);
+        match &s.label {
+            Label::Other => span_peaks(&mut rec, crops, (a, b), k, vote)
+                .iter()
+                .zip(rest.iter_mut())
+                .for_each(|(p, r)| *r = r.max(*p)),
+            Label::Class(c) if c == "neutral" => span_peaks(&mut rec, crops, (a, b), k, vote)
+                .iter()
+                .zip(rest.iter_mut())
+                .for_each(|(p, r)| *r = r.max(*p)),
+            Label::Class(c) => {
+                if let Some(g) = classes.iter().position(|x| x == c) {
+                    let peak = span_peaks(&mut rec, crops, (a, b), k, vote)[g];
+                    weakest[g] = Some(weakest[g].map_or(peak, |w: f32| w.min(peak)));
+                }
+            }
+            Label::NoFace => {}
+        }
+    }
+    let mut changes = Vec::new();
+    for (g, name) in classes.iter().enumerate().filter(|(_, c)| *c != "neutral") {
+        let t = base.threshold(name);
+        let need = rest[g] + MARGIN;
+        let set = if need > t {
+            let after = if need <= CAP { need } else { 1.01 };
+            changes.push(if after <= CAP {
+                format!("{name} threshold {t:.2} → {after:.2} (your rest reached {:.2})", rest[g])
+            } else {
+                format!("{name} off: your rest already scores it {:.2}", rest[g])
+            });
+            Some(after)
+        } else {
+            weakest[g].filter(|w| *w < t + 0.05).and_then(|w| {
+                let lower = (rest[g] + REST_CLEARANCE).max(w - BELOW_WEAKEST).max(LOWEST_THRESHOLD);
+                (lower < t - 0.01).then(|| {
+                    changes.push(format!(
+                        "{name} threshold {t:.2} → {lower:.2} (your weakest {name} reached {w:.2}, your rest {:.2})",
+                        rest[g]
+                    ));
+                    lower
+                })
+            })
+        };
+        if let Some(v) = set {
+            profile.thresholds.insert(name.clone(), v);
+        }
+    }
+    (profile, changes)
+}

@@ -186,7 +186,6 @@ impl Session {
                 if let Some(m) = &self.monitor {
                     let mut m = m.lock();
                     m.face = found.map(|d| FaceBox::of(d.crop));
-                    m.face_lost = found.is_none();
                     m.prompt = Some(prompt_text(&prompt, t, plan));
                     m.progress = Some(((done_s + t) / total_s).min(1.0) as f32);
                     let frame = LiveFrame { index: f.index, width: f.width, height: f.height, rgb: f.rgb.clone() };

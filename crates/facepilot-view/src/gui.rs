@@ -123,7 +123,14 @@ pub fn draw(
         egui::UiBuilder::new().layer_id(egui::LayerId::background()).max_rect(ctx.viewport_rect()),
     );
     let tex = texture.image.as_ref().map(|i| i.1);
-    if *layout == Layout::Gui {
+    if state.prompt.is_some() {
+        // An enrollment: the prompt, the progress and the face, no robot.
+        egui::CentralPanel::default().show(&mut root, |ui| {
+            enrollment_header(ui, &state);
+            ui.separator();
+            live_view(ui, &state, tex, 480.0);
+        });
+    } else if *layout == Layout::Gui {
         egui::CentralPanel::default().show(&mut root, |ui| {
             header(ui, &state);
             stop_button(ui, &monitor.0);
@@ -169,12 +176,29 @@ fn header(ui: &mut egui::Ui, s: &MonitorState) {
     if let Some(done) = &s.finished {
         ui.label(egui::RichText::new(done).color(AMBER));
     }
+}
+
+/// An enrollment's prompt, big, its progress and what is wrong (no face).
+fn enrollment_header(ui: &mut egui::Ui, s: &MonitorState) {
+    ui.horizontal(|ui| {
+        ui.heading("Enrollment");
+        ui.label(egui::RichText::new(&s.source).color(DIM).small());
+    });
     if let Some(prompt) = &s.prompt {
-        ui.add_space(4.0);
-        ui.label(egui::RichText::new(prompt).size(22.0).strong().color(egui::Color32::WHITE));
+        ui.add_space(6.0);
+        ui.label(egui::RichText::new(prompt).size(30.0).strong().color(egui::Color32::WHITE));
     }
     if let Some(p) = s.progress {
         ui.add(egui::ProgressBar::new(p.clamp(0.0, 1.0)).show_percentage());
+    }
+    let face = if s.face.is_some() {
+        egui::RichText::new("face tracked").color(GREEN)
+    } else {
+        egui::RichText::new("no face: look at the camera (this prompt will be asked again)").color(RED)
+    };
+    ui.label(face);
+    if let Some(done) = &s.finished {
+        ui.label(egui::RichText::new(done).color(AMBER));
     }
 }
 

@@ -14,7 +14,6 @@ fn manifest_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-
 /// ffmpeg is there (CI installs it with scripts/setup.sh: missing there is a failure).
 fn have_ffmpeg() -> bool {
     let ok = Command::new("ffmpeg").arg("-version").stdout(Stdio::null()).status().is_ok_and(|s| s.success());

@@ -76,7 +76,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 1.0)]
     camera_zoom: f32,
     /// Move the camera: where the face's centre is, as fractions of the frame (x,y).
-    #[arg(long, value_delimiter = ',', num_args = 2, value_name = "X,Y")]
+    #[arg(long, value_delimiter = ',', value_name = "X,Y")]
     camera_at: Option<Vec<f32>>,
     /// Frames as fast as they can be processed instead of 30 FPS (latencies then mean little).
     #[arg(long)]
@@ -155,7 +155,11 @@ fn drive(
     let mut actor = facepilot_data::actor::Actor::staged(a.subject, a.seed, a.stage_seed.unwrap_or(a.seed), &script);
     if a.camera_zoom != 1.0 || a.camera_at.is_some() {
         anyhow::ensure!((0.5..=2.0).contains(&a.camera_zoom), "--camera-zoom {} must be in [0.5, 2]", a.camera_zoom);
-        let at = a.camera_at.as_deref().map_or((0.5, 0.5), |v| (v[0], v[1]));
+        let at = match a.camera_at.as_deref() {
+            None => (0.5, 0.5),
+            Some([x, y]) => (*x, *y),
+            Some(v) => anyhow::bail!("--camera-at takes two fractions, X,Y (got {} values)", v.len()),
+        };
         anyhow::ensure!(
             (0.3..=0.7).contains(&at.0) && (0.3..=0.7).contains(&at.1),
             "--camera-at {},{}: keep the face in view (each in [0.3, 0.7])",

@@ -53,7 +53,7 @@ pub enum CutError {
 }
 
 /// The class a label teaches: a gesture, or `neutral` for `neutral` and `other`; `None` for no face.
-fn taught(label: &Label) -> Option<&str> {
+pub(crate) fn taught(label: &Label) -> Option<&str> {
     match label {
         Label::Class(c) => Some(c),
         Label::Other => Some("neutral"),

@@ -11,7 +11,7 @@ use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
 use facepilot_train::eval::Evaluation;
 use facepilot_train::{Clip, ClipSet, Init, Progress, RunData, Sampling, TrainOptions, predict_windows, train_run};
-use facepilot_vision::labels::{Label, Labels};
+use facepilot_vision::labels::Labels;
 use facepilot_vision::stream::StreamingRecognizer;
 use serde::Serialize;
 
@@ -369,22 +369,18 @@ fn calibrated_profile(
     let mut weakest: Vec<Option<f32>> = vec![None; k];
     for s in &labels.spans {
         let (a, b) = frames(s);
-        match &s.label {
-            Label::Other => span_peaks(&mut rec, crops, (a, b), k, vote)
+        match crate::cut::taught(&s.label) {
+            Some("neutral") => span_peaks(&mut rec, crops, (a, b), k, vote)
                 .iter()
                 .zip(rest.iter_mut())
                 .for_each(|(p, r)| *r = r.max(*p)),
-            Label::Class(c) if c == "neutral" => span_peaks(&mut rec, crops, (a, b), k, vote)
-                .iter()
-                .zip(rest.iter_mut())
-                .for_each(|(p, r)| *r = r.max(*p)),
-            Label::Class(c) => {
+            Some(c) => {
                 if let Some(g) = classes.iter().position(|x| x == c) {
                     let peak = span_peaks(&mut rec, crops, (a, b), k, vote)[g];
                     weakest[g] = Some(weakest[g].map_or(peak, |w: f32| w.min(peak)));
                 }
             }
-            Label::NoFace => {}
+            None => {}
         }
     }
     let mut changes = Vec::new();

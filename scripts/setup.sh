@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs what facepilot needs beyond the Rust toolchain, on Debian. Safe to run again.
-#   scripts/setup.sh            the core: a C compiler, python3, and ffmpeg (`--source video:FILE`)
+#   scripts/setup.sh            the core: a C compiler, python3, ffmpeg (`--source video:FILE`) and
+#                               the PyPI `mcap` reader (scripts/check_mcap.py reads our recordings with it)
 #   scripts/setup.sh --bench    also ONNX Runtime + NumPy, for `facepilot bench model`'s anchor
 #   scripts/setup.sh --camera   also libclang-dev (and V4L headers) for `--features camera`
 #   scripts/setup.sh --view     also what the windows need to run here: X client libraries, the
@@ -16,6 +17,7 @@ if [ ${#need[@]} -gt 0 ]; then
   $sudo_cmd apt-get update
   DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y "${need[@]}"
 fi
+python3 -c "import mcap" 2>/dev/null || python3 -m pip install --quiet mcap
 if [ "${1:-}" = "--camera" ]; then
   sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
   $sudo_cmd apt-get update

@@ -1,6 +1,6 @@
 //! Recording a session: the prompts of a [`Plan`] shown one by one while a frame source runs,
 //! the face found and cropped in every frame as the live loop crops it, a prompt whose face was
-//! lost asked again, the frames kept as a video and the prompts' spans as a labels file.
+//! lost asked again, the frames kept as an MCAP recording and the prompts' spans as a labels file.
 //! The synthetic actor follows the prompts like a person, after a reaction delay of its own.
 
 use std::path::Path;
@@ -10,7 +10,7 @@ use facepilot_gestures::{crop_resize, gesture_id};
 use facepilot_vision::face::{FaceBox, FaceFinder};
 use facepilot_vision::labels::{Label, Labels, Span};
 use facepilot_vision::monitor::LiveFrame;
-use facepilot_vision::video_writer::VideoWriter;
+use facepilot_vision::recorder::{ImageFormat, SessionRecorder};
 use facepilot_vision::{FrameSource, Monitor, SourceError};
 
 use crate::plan::{Ask, Plan, Prompt};
@@ -89,11 +89,10 @@ fn round_ms(t: f64) -> f64 {
     (t * 1000.0).round() / 1000.0
 }
 
-/// A session being recorded: the frames so far (their crops, the video), the spans done.
+/// A session being recorded: the frames so far (their crops, the recording), the spans done.
 pub struct Session {
     finder: FaceFinder,
-    video: Option<VideoWriter>,
-    video_path: Option<std::path::PathBuf>,
+    recording: Option<SessionRecorder>,
     size: usize,
     crops: Vec<Option<Vec<u8>>>,
     spans: Vec<Span>,
@@ -106,12 +105,13 @@ pub struct Session {
 }
 
 impl Session {
-    /// A session cropping faces to `size`, writing its frames to `video` when given.
-    pub fn new(size: usize, video: Option<&Path>) -> Result<Self, SourceError> {
+    /// A session cropping faces to `size`, recording its frames to `recording` (MCAP, what
+    /// `replay:` plays) when given.
+    pub fn new(size: usize, recording: Option<&Path>) -> Result<Self, SourceError> {
+        let recording = recording.map(|p| SessionRecorder::create(p, &[], ImageFormat::Png)).transpose()?;
         Ok(Self {
             finder: FaceFinder::new(300).map_err(|message| SourceError::Io { path: "blazeface".into(), message })?,
-            video: None,
-            video_path: video.map(Path::to_path_buf),
+            recording,
             size,
             crops: Vec::new(),
             spans: Vec::new(),
@@ -174,11 +174,8 @@ impl Session {
                         ),
                     });
                 };
-                if let Some(path) = self.video_path.take() {
-                    self.video = Some(VideoWriter::create(&path, f.width, f.height, FPS)?);
-                }
-                if let Some(v) = self.video.as_mut() {
-                    v.write(&f.rgb, f.width, f.height)?;
+                if let Some(r) = self.recording.as_mut() {
+                    r.frame(&f)?;
                 }
                 let found = self.finder.find(&f.rgb, f.width, f.height, f.captured_at_us);
                 let crop = found.map(|d| crop_resize(&f.rgb, f.width, f.height, d.crop, self.size));
@@ -242,10 +239,10 @@ impl Session {
         Labels { spans: self.spans.clone() }
     }
 
-    /// Ends the session (the video is closed).
+    /// Ends the session (the recording is closed).
     pub fn finish(self) -> Result<Recorded, SourceError> {
-        if let Some(v) = self.video {
-            v.finish()?;
+        if let Some(r) = self.recording {
+            r.finish()?;
         }
         Ok(Recorded {
             crops: self.crops,
@@ -280,16 +277,16 @@ pub fn phase_cue(ask: &Ask, t: f64, plan: &Plan) -> Option<Cue> {
     })
 }
 
-/// Runs `plan` on `source` as a session of its own: every frame's face cropped to `size`, written
-/// to `video` when given (see [`Session::run`]).
+/// Runs `plan` on `source` as a session of its own: every frame's face cropped to `size`, recorded
+/// to `recording` when given (see [`Session::run`]).
 pub fn record(
     source: &mut dyn FrameSource,
     plan: &Plan,
     size: usize,
-    video: Option<&Path>,
+    recording: Option<&Path>,
     cue: &mut dyn FnMut(Cue),
 ) -> Result<Recorded, SourceError> {
-    let mut session = Session::new(size, video)?;
+    let mut session = Session::new(size, recording)?;
     session.run(source, plan, cue)?;
     session.finish()
 }

@@ -7,7 +7,8 @@
 //! [`pipeline`] (one frame through all of it), [`live`] (the real-time loop: pipeline →
 //! commands over the link, acks back, the session's log), [`monitor`] (the live state a
 //! window shows), [`stop_button`] (the emergency stop that does not depend on the face),
-//! [`trace`] (per-frame probabilities as CSV, for tuning a profile).
+//! [`trace`] (per-frame probabilities as CSV, for tuning a profile), [`recorder`] (the session
+//! as MCAP, its channels in [`mcap_topics`]) and [`replay`] (an MCAP session played as a camera).
 
 pub mod blazeface;
 pub mod calibrate;
@@ -16,8 +17,11 @@ pub mod events;
 pub mod face;
 pub mod labels;
 pub mod live;
+pub mod mcap_topics;
 pub mod monitor;
 pub mod pipeline;
+pub mod recorder;
+pub mod replay;
 pub mod source;
 pub mod stop_button;
 pub mod stream;

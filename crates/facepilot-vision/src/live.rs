@@ -14,7 +14,8 @@ use facepilot_protocol::{AckStatus, Client, ClientEvent, Command, now_us};
 
 use crate::calibrate::{Adjustment, calibration_text};
 use crate::monitor::{CommandStatus, LiveFrame, LogEntry};
-use crate::source::{Recorder, SourceError};
+use crate::recorder::{ImageFormat, SessionRecorder};
+use crate::source::SourceError;
 use crate::stop_button::StopButton;
 use crate::trace::Trace;
 use crate::{Event, FrameSource, Monitor, Pipeline};
@@ -112,8 +113,11 @@ pub struct LoopOptions<'a> {
     pub duration_s: Option<f64>,
     /// A line per event on stderr.
     pub print: bool,
-    /// Record the frames here.
+    /// Record the session here (MCAP: the frames, the recognizer's output, commands, acks and
+    /// the robot's state).
     pub record: Option<&'a Path>,
+    /// How the recording stores frames.
+    pub record_format: ImageFormat,
     /// Write the per-frame probabilities here (CSV).
     pub trace: Option<&'a Path>,
     /// Steer the synthetic actor from the robot's state.
@@ -160,7 +164,11 @@ pub fn run_loop(
     opts: LoopOptions,
 ) -> Result<(SessionLog, Option<RobotState>), LiveError> {
     let mut log = SessionLog::default();
-    let mut recorder = opts.record.map(Recorder::create).transpose().map_err(LiveError::Record)?;
+    let mut recorder = opts
+        .record
+        .map(|p| SessionRecorder::create(p, pipeline.classes(), opts.record_format))
+        .transpose()
+        .map_err(LiveError::Record)?;
     let mut trace = opts.trace.map(|p| Trace::create(p, pipeline.classes())).transpose().map_err(LiveError::Trace)?;
     let mut pilot = opts.pilot;
     let mut state: Option<RobotState> = None;
@@ -187,7 +195,7 @@ pub fn run_loop(
             break;
         }
         if let Some(r) = recorder.as_mut() {
-            r.write(&frame)?;
+            r.frame(&frame)?;
         }
         log.frame_times.push(frame.captured_at_us);
         let mut out = pipeline.process(&frame);
@@ -251,14 +259,12 @@ pub fn run_loop(
                 };
                 m.lock().on_sent(entry, sent_at_us.saturating_sub(frame.captured_at_us) as f64 / 1e3);
             }
-            log.sent.push(Sent {
-                seq,
-                gesture,
-                command,
-                frame: frame.index,
-                captured_at_us: frame.captured_at_us,
-                sent_at_us,
-            });
+            let sent =
+                Sent { seq, gesture, command, frame: frame.index, captured_at_us: frame.captured_at_us, sent_at_us };
+            if let Some(r) = recorder.as_mut() {
+                r.sent(&sent)?;
+            }
+            log.sent.push(sent);
         }
         // The frame's commands are out: the rest of its work (the detector's look, when the
         // frame was cropped where the face had been) and what shows it.
@@ -267,6 +273,9 @@ pub fn run_loop(
         log.background_us += out.background_us;
         if let Some(t) = trace.as_mut() {
             t.write(&frame, &out)?;
+        }
+        if let Some(r) = recorder.as_mut() {
+            r.recognized(&frame, &out)?;
         }
         if let Some(m) = &opts.monitor {
             let mut s = m.lock();
@@ -313,9 +322,17 @@ pub fn run_loop(
                         };
                         m.lock().on_outcome(ack.seq, status);
                     }
+                    if let Some(r) = recorder.as_mut() {
+                        r.ack(&ack, &command.to_string(), round_trip_us)?;
+                    }
                     state = Some(record_ack(&mut log, ack, round_trip_us));
                 }
-                ClientEvent::State(s) => state = Some(s),
+                ClientEvent::State(s) => {
+                    if let Some(r) = recorder.as_mut() {
+                        r.state(&s)?;
+                    }
+                    state = Some(s);
+                }
                 ClientEvent::Connected(_) => {
                     if let Some(m) = &opts.monitor {
                         m.lock().link = "connected".into();
@@ -375,10 +392,18 @@ pub fn run_loop(
     let until = Instant::now() + Duration::from_millis(500);
     while Instant::now() < until && log.sent.iter().any(|s| !log.acks.contains_key(&s.seq)) {
         match client.try_event() {
-            Some(ClientEvent::Ack { ack, round_trip_us, .. }) if ack.status != AckStatus::Duplicate => {
+            Some(ClientEvent::Ack { ack, command, round_trip_us, .. }) if ack.status != AckStatus::Duplicate => {
+                if let Some(r) = recorder.as_mut() {
+                    r.ack(&ack, &command.to_string(), round_trip_us)?;
+                }
                 state = Some(record_ack(&mut log, ack, round_trip_us));
             }
-            Some(ClientEvent::State(s)) => state = Some(s),
+            Some(ClientEvent::State(s)) => {
+                if let Some(r) = recorder.as_mut() {
+                    r.state(&s)?;
+                }
+                state = Some(s);
+            }
             Some(_) => {}
             None => std::thread::sleep(Duration::from_millis(2)),
         }

@@ -1,14 +1,12 @@
 //! Frame sources behind one trait, each frame timestamped at capture: the synthetic actor (the
 //! embedded default, with ground truth), an image folder, a recorded session, a camera
 //! (feature `camera`), a video file ([`crate::video`]). `--record FILE` writes what any source
-//! produced, `replay:FILE` plays it.
+//! produced as MCAP ([`crate::recorder`]), `replay:FILE` plays it ([`crate::replay`]).
 
-use std::io::{BufReader, BufWriter};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use facepilot_data::actor::{Actor, Script, Truth};
-use facepilot_data::recording::{FrameHeader, RecordingReader, RecordingWriter};
 use facepilot_protocol::time::now_us;
 
 /// One captured frame.
@@ -239,91 +237,6 @@ impl FrameSource for FolderSource {
     }
 }
 
-/// Writes frames to a recording (`facepilot_data::recording`'s format).
-pub struct Recorder {
-    out: RecordingWriter<BufWriter<std::fs::File>>,
-    path: PathBuf,
-    first_us: Option<u64>,
-}
-
-impl Recorder {
-    /// Creates `path`.
-    pub fn create(path: &Path) -> Result<Self, SourceError> {
-        let err = |e: std::io::Error| SourceError::Io { path: path.to_path_buf(), message: e.to_string() };
-        let out = RecordingWriter::new(BufWriter::new(std::fs::File::create(path).map_err(err)?)).map_err(err)?;
-        Ok(Self { out, path: path.to_path_buf(), first_us: None })
-    }
-
-    /// Appends a frame.
-    pub fn write(&mut self, f: &Frame) -> Result<(), SourceError> {
-        let first = *self.first_us.get_or_insert(f.captured_at_us);
-        let h = FrameHeader {
-            index: f.index,
-            width: f.width,
-            height: f.height,
-            t_us: f.captured_at_us.saturating_sub(first),
-            face: f.truth.as_ref().map(|t| [t.face.0, t.face.1, t.face.2]),
-            performing: f.truth.as_ref().and_then(|t| t.performing),
-        };
-        self.out.write(&h, &f.rgb).map_err(|e| SourceError::Io { path: self.path.clone(), message: e.to_string() })
-    }
-
-    /// Flushes the file.
-    pub fn finish(mut self) -> Result<(), SourceError> {
-        self.out.flush().map_err(|e| SourceError::Io { path: self.path.clone(), message: e.to_string() })
-    }
-}
-
-/// Plays a recording back with its original timing (or as fast as possible).
-pub struct ReplaySource {
-    input: RecordingReader<BufReader<std::fs::File>>,
-    path: PathBuf,
-    pace: Pace,
-    start: Option<Instant>,
-}
-
-impl ReplaySource {
-    /// Opens `path`, checking it is a recording.
-    pub fn open(path: &Path, pace: Pace) -> Result<Self, SourceError> {
-        let f = std::fs::File::open(path)
-            .map_err(|e| SourceError::Io { path: path.to_path_buf(), message: e.to_string() })?;
-        let input = RecordingReader::new(BufReader::new(f))
-            .map_err(|message| SourceError::Replay { path: path.to_path_buf(), message })?;
-        Ok(Self { input, path: path.to_path_buf(), pace, start: None })
-    }
-}
-
-impl FrameSource for ReplaySource {
-    fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        let next =
-            self.input.next_frame().map_err(|message| SourceError::Replay { path: self.path.clone(), message })?;
-        let Some((h, rgb)) = next else { return Ok(None) };
-        if let Pace::RealTime = self.pace {
-            // The reader bounds each step to a minute, so this never sleeps for long.
-            let start = *self.start.get_or_insert_with(Instant::now);
-            let due = start.checked_add(Duration::from_micros(h.t_us));
-            let now = Instant::now();
-            if let Some(due) = due.filter(|&d| d > now) {
-                std::thread::sleep(due - now);
-            }
-        }
-        Ok(Some(Frame {
-            rgb,
-            width: h.width,
-            height: h.height,
-            index: h.index,
-            captured_at_us: now_us(),
-            truth: h.face.map(|f| Truth { face: (f[0], f[1], f[2]), performing: h.performing }),
-        }))
-    }
-    fn fps(&self) -> f32 {
-        30.0
-    }
-    fn describe(&self) -> String {
-        format!("replay of {}", self.path.display())
-    }
-}
-
 /// Options for [`open`].
 #[derive(Debug, Clone)]
 pub struct SourceOptions {
@@ -375,7 +288,7 @@ pub fn open(spec: &str, o: &SourceOptions) -> Result<Box<dyn FrameSource>, Sourc
             Ok(Box::new(SyntheticSource::with_actor(actor, subject, o.seconds, o.size, o.pace)))
         }
         "frames" if !arg.is_empty() => Ok(Box::new(FolderSource::open(Path::new(arg), o.folder_fps, o.pace)?)),
-        "replay" if !arg.is_empty() => Ok(Box::new(ReplaySource::open(Path::new(arg), o.pace)?)),
+        "replay" if !arg.is_empty() => Ok(Box::new(crate::replay::ReplaySource::open(Path::new(arg), o.pace)?)),
         "video" if !arg.is_empty() => Ok(Box::new(crate::video::VideoSource::open(Path::new(arg), o.pace)?)),
         "camera" => {
             let index = if arg.is_empty() { 0 } else { arg.parse().map_err(|_| SourceError::Unknown(spec.into()))? };

@@ -2,10 +2,12 @@
 //! recognizer against the batch network.
 
 use facepilot_data::actor::Script;
+use facepilot_data::recording::{FrameHeader, RecordingWriter};
 use facepilot_model::engine::FastGba;
 use facepilot_model::infer::{cpu, softmax_row, values};
 use facepilot_model::{Gba, GbaConfig};
-use facepilot_vision::source::{self, FrameSource, Recorder, ReplaySource, SyntheticSource};
+use facepilot_vision::replay::{self, ReplaySource};
+use facepilot_vision::source::{self, FrameSource, SyntheticSource};
 use facepilot_vision::stream::StreamingRecognizer;
 use facepilot_vision::{Pace, SourceError, SourceOptions};
 
@@ -57,48 +59,53 @@ fn sources_name_what_is_wrong() {
 }
 
 #[test]
-fn a_recording_replays_the_same_frames_and_a_cut_one_is_an_error() {
+fn an_old_recording_is_named_as_such_and_converts_to_mcap_with_the_same_frames() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("session.fprec");
+    let (old, new) = (dir.path().join("session.fprec"), dir.path().join("session.mcap"));
     let script = Script::parse("0.2 smile").unwrap();
     let mut src = SyntheticSource::new(90_000, 1, &script, 0.5, 64, Pace::Fast);
-    let mut rec = Recorder::create(&path).unwrap();
+    let mut out = RecordingWriter::new(std::io::BufWriter::new(std::fs::File::create(&old).unwrap())).unwrap();
     let mut frames = Vec::new();
     while let Some(f) = src.next_frame().unwrap() {
-        rec.write(&f).unwrap();
+        let t = f.truth.as_ref().unwrap();
+        let h = FrameHeader {
+            index: f.index,
+            width: f.width,
+            height: f.height,
+            t_us: f.index * 33_333,
+            face: Some([t.face.0, t.face.1, t.face.2]),
+            performing: t.performing,
+        };
+        out.write(&h, &f.rgb).unwrap();
         frames.push(f);
     }
-    rec.finish().unwrap();
+    out.flush().unwrap();
+    drop(out);
     assert_eq!(frames.len(), 15);
-    let mut rep = ReplaySource::open(&path, Pace::Fast).unwrap();
+    let e = ReplaySource::open(&old, Pace::Fast).err().unwrap().to_string();
+    assert!(e.contains("old format") && e.contains("convert-replay"), "{e}");
+    let stats = replay::convert(&old, &new, &[]).unwrap();
+    assert_eq!(stats.frames, 15);
+    let mut rep = ReplaySource::open(&new, Pace::Fast).unwrap();
+    let mut last = 0;
     for f in &frames {
         let g = rep.next_frame().unwrap().unwrap();
         assert_eq!(
-            (g.index, &g.rgb, g.truth.as_ref().map(|t| t.face)),
-            (f.index, &f.rgb, f.truth.as_ref().map(|t| t.face))
+            (g.index, &g.rgb, g.truth.as_ref().map(|t| (t.face, t.performing))),
+            (f.index, &f.rgb, f.truth.as_ref().map(|t| (t.face, t.performing)))
         );
+        assert!(g.index == 0 || g.captured_at_us - last == 33_333, "the recorded spacing is kept");
+        last = g.captured_at_us;
     }
     assert!(rep.next_frame().unwrap().is_none());
-    // Truncated in the middle of a frame.
-    let bytes = std::fs::read(&path).unwrap();
-    std::fs::write(&path, &bytes[..bytes.len() - 100]).unwrap();
-    let mut rep = ReplaySource::open(&path, Pace::Fast).unwrap();
-    let mut result = Ok(None);
-    for _ in 0..20 {
-        result = rep.next_frame().map(|f| f.map(|f| f.index));
-        if !matches!(result, Ok(Some(_))) {
-            break;
-        }
-    }
-    assert!(result.unwrap_err().to_string().contains("truncated"));
-    std::fs::write(&path, b"hello\n").unwrap();
-    assert!(ReplaySource::open(&path, Pace::Fast).err().unwrap().to_string().contains("not a facepilot recording"));
+    std::fs::write(&new, b"hello\n").unwrap();
+    assert!(ReplaySource::open(&new, Pace::Fast).err().unwrap().to_string().contains("not an MCAP recording"));
 }
 
 #[test]
 fn a_hostile_recording_header_is_an_error_never_a_panic_or_a_hang() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("bad.fprec");
+    let (path, out) = (dir.path().join("bad.fprec"), dir.path().join("out.mcap"));
     let header = |h: &str| format!("facepilot-recording 1\n{h}\n").into_bytes();
     for (h, want) in [
         // Sizes whose product overflows, or too big to hold.
@@ -111,15 +118,14 @@ fn a_hostile_recording_header_is_an_error_never_a_panic_or_a_hang() {
         (r#"{"index":0,"width":1,"height":1,"t_us":18446744073709551615,"face":null,"performing":null}"#, "jumps"),
     ] {
         std::fs::write(&path, header(h)).unwrap();
-        let mut rep = ReplaySource::open(&path, Pace::RealTime).unwrap();
-        let e = rep.next_frame().unwrap_err().to_string();
+        let e = replay::convert(&path, &out, &[]).unwrap_err().to_string();
         assert!(e.contains(want), "{h}: {e}");
     }
     // A "header" of a megabyte with no newline is refused without reading it all.
     let mut big = b"facepilot-recording 1\n".to_vec();
     big.extend(std::iter::repeat_n(b'x', 1 << 20));
     std::fs::write(&path, big).unwrap();
-    let e = ReplaySource::open(&path, Pace::Fast).unwrap().next_frame().unwrap_err().to_string();
+    let e = replay::convert(&path, &out, &[]).unwrap_err().to_string();
     assert!(e.contains("header longer"), "{e}");
 }
 

@@ -42,6 +42,8 @@ enum Command {
     Control(cmd::control::ControlArgs),
     /// Serve the link for a microcontroller robot on a serial port.
     Robot(cmd::robot::RobotArgs),
+    /// Convert a recording in the old format to an MCAP session recording.
+    ConvertReplay(cmd::convert_replay::ConvertReplayArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -67,6 +69,7 @@ fn main() -> std::process::ExitCode {
         Command::Send(a) => cmd::send::run(a),
         Command::Control(a) => cmd::control::run(a),
         Command::Robot(a) => cmd::robot::run(a),
+        Command::ConvertReplay(a) => cmd::convert_replay::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

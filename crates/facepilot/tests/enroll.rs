@@ -83,7 +83,7 @@ fn a_hard_face_enrolled_in_a_short_session_beats_the_shipped_model_and_learns_a_
         "confusion.png",
         "enroll.json",
         "session/labels.txt",
-        "session/session.mkv",
+        "session/session.mcap",
     ] {
         assert!(out.join(f).is_file(), "{f} missing: {stderr}");
     }

@@ -10,6 +10,7 @@ use clap::Args;
 use crossterm::event::{Event, EventStream, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use crossterm::{cursor, execute, terminal};
 use facepilot_protocol::{AckStatus, Client, ClientEvent, Command};
+use facepilot_vision::recorder::ImageFormat;
 use facepilot_vision::{FaceMode, Monitor, Pace, Pipeline, SourceOptions, StopButton};
 
 use super::window::WindowArgs;
@@ -39,9 +40,13 @@ pub struct ControlArgs {
     /// (0: none, the profile's thresholds as they are).
     #[arg(long, value_name = "SECONDS", default_value_t = 5.0, value_parser = super::seconds, allow_negative_numbers = true)]
     calibrate: f64,
-    /// Record the frames to this file (play back with --source replay:FILE).
-    #[arg(long)]
+    /// Record the session as MCAP (frames, face, probabilities, events, commands, acks, robot
+    /// state; Foxglove opens it, --source replay:FILE plays it back).
+    #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
+    /// Store the recording's frames as JPEG (smaller; a replay is then close, not exact).
+    #[arg(long, requires = "record")]
+    record_jpeg: bool,
     /// Write every frame's class probabilities and events here (CSV), to tune a profile.
     #[arg(long)]
     trace: Option<PathBuf>,
@@ -241,6 +246,7 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
         duration_s: a.duration,
         print: true,
         record: a.record.as_deref(),
+        record_format: if a.record_jpeg { ImageFormat::Jpeg } else { ImageFormat::Png },
         trace: a.trace.as_deref(),
         pilot: None,
         monitor: monitor.clone(),

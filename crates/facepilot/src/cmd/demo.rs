@@ -13,6 +13,7 @@ use facepilot_demo::{Pilot, Summary, summarise};
 use facepilot_protocol::server::ServerConfig;
 use facepilot_protocol::{Client, ClientConfig};
 use facepilot_sim::{Arena, World, server::start};
+use facepilot_vision::recorder::ImageFormat;
 use facepilot_vision::source::SyntheticSource;
 use facepilot_vision::{FaceMode, FrameSource, LoopOptions, Monitor, Pace, Pipeline, Steer, run_loop, wait_connected};
 
@@ -81,9 +82,13 @@ pub struct DemoArgs {
     /// Frames as fast as they can be processed instead of 30 FPS (latencies then mean little).
     #[arg(long)]
     fast: bool,
-    /// Record the frames (replay:FILE plays them back).
-    #[arg(long)]
+    /// Record the session as MCAP (frames, face, probabilities, events, commands, acks, robot
+    /// state; Foxglove opens it, replay:FILE plays it back).
+    #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
+    /// Store the recording's frames as JPEG (smaller; a replay is then close, not exact).
+    #[arg(long, requires = "record")]
+    record_jpeg: bool,
     /// Write every frame's class probabilities and events here (CSV), to tune a profile.
     #[arg(long)]
     trace: Option<PathBuf>,
@@ -189,6 +194,7 @@ fn drive(
         duration_s: Some(seconds),
         print: !quiet && !a.no_log,
         record: a.record.as_deref(),
+        record_format: if a.record_jpeg { ImageFormat::Jpeg } else { ImageFormat::Png },
         trace: a.trace.as_deref(),
         pilot,
         stop_button: monitor.as_ref().map(Monitor::stop_button),

@@ -103,7 +103,7 @@ fn recording_spec(from: &str) -> String {
     let p = Path::new(from);
     if p.is_dir() {
         format!("frames:{from}")
-    } else if matches!(p.extension().and_then(|e| e.to_str()), Some("rec" | "replay" | "fprec")) {
+    } else if matches!(p.extension().and_then(|e| e.to_str()), Some("mcap" | "rec" | "replay" | "fprec")) {
         format!("replay:{from}")
     } else {
         format!("video:{from}")
@@ -222,7 +222,7 @@ fn enroll(a: EnrollArgs, gui: Option<super::window::Ready>) -> Result<()> {
             plan.seconds()
         );
     }
-    let video = session_dir.join("session.mkv");
+    let video = session_dir.join("session.mcap");
     let mut session = Session::new(size, Some(&video))?;
     let monitor = gui.map(|ready| {
         let m = facepilot_vision::Monitor::new(&source.describe(), &classes, &[]);
@@ -249,7 +249,7 @@ fn enroll(a: EnrollArgs, gui: Option<super::window::Ready>) -> Result<()> {
     said(&session);
     std::fs::write(&labels_path, session.labels().to_text())?;
     if !quiet {
-        eprintln!("session saved in {} (labels.txt, session.mkv)", session_dir.display());
+        eprintln!("session saved in {} (labels.txt, session.mcap)", session_dir.display());
     }
     if a.no_train {
         session.finish()?;

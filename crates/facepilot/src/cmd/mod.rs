@@ -4,6 +4,7 @@ pub mod bench;
 pub mod bench_faults;
 pub mod bench_live;
 pub mod control;
+pub mod convert_replay;
 pub mod demo;
 pub mod enroll;
 pub mod eval;

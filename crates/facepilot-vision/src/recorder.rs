@@ -253,8 +253,9 @@ impl Writer {
         self.json(topics::FACE, at, &face)?;
         let mut label = None;
         if let Some(p) = &r.probabilities {
-            let top = self.classes.get(argmax(p)).cloned().unwrap_or_default();
-            label = Some(format!("{top} {:.2}", p.get(argmax(p)).copied().unwrap_or(0.0)));
+            let best = argmax(p);
+            let top = self.classes.get(best).cloned().unwrap_or_default();
+            label = Some(format!("{top} {:.2}", p.get(best).copied().unwrap_or(0.0)));
             let classes = self.classes.iter().cloned().zip(p.iter().copied()).collect();
             let probs = topics::Probabilities { frame: r.frame, calibrating: r.calibrating, top, classes };
             self.json(topics::PROBABILITIES, at, &probs)?;

@@ -6,7 +6,7 @@
 //! and by less than a minute. [`convert`] turns the old recording format into MCAP.
 
 use std::fs::File;
-use std::io::{BufReader, Read};
+use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -41,18 +41,18 @@ impl ReplaySource {
         let bad = |message: String| SourceError::Replay { path: path.to_path_buf(), message };
         let mut f =
             File::open(path).map_err(|e| SourceError::Io { path: path.to_path_buf(), message: e.to_string() })?;
-        let mut head = [0u8; 21];
-        let n = read_up_to(&mut f, &mut head).map_err(|e| bad(e.to_string()))?;
-        if head[..n].starts_with(OLD_MAGIC.as_bytes()) {
+        let mut head = Vec::new();
+        f.by_ref().take(OLD_MAGIC.len() as u64).read_to_end(&mut head).map_err(|e| bad(e.to_string()))?;
+        if head.starts_with(OLD_MAGIC.as_bytes()) {
             return Err(bad(format!(
                 "a recording in the old format: convert it with `facepilot convert-replay {} NEW.mcap`",
                 path.display()
             )));
         }
-        if !head[..n].starts_with(mcap::MAGIC) {
+        if !head.starts_with(mcap::MAGIC) {
             return Err(bad("not an MCAP recording".into()));
         }
-        let f = File::open(path).map_err(|e| SourceError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        f.seek(SeekFrom::Start(0)).map_err(|e| bad(e.to_string()))?;
         let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(MAX_RECORD);
         let messages = mcap::io::MessageReader::new_with_options(BufReader::new(f), options);
         Ok(Self {
@@ -151,17 +151,6 @@ impl FrameSource for ReplaySource {
     fn describe(&self) -> String {
         format!("replay of {}", self.path.display())
     }
-}
-
-fn read_up_to(f: &mut File, buf: &mut [u8]) -> std::io::Result<usize> {
-    let mut n = 0;
-    while n < buf.len() {
-        match f.read(&mut buf[n..])? {
-            0 => break,
-            k => n += k,
-        }
-    }
-    Ok(n)
 }
 
 /// `facepilot convert-replay OLD NEW.mcap`: an old-format recording (`facepilot-recording 1`)

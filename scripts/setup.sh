@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Installs what facepilot needs beyond the Rust toolchain, on Debian. Safe to run again.
-#   scripts/setup.sh            the core: a C compiler, python3, ffmpeg (`--source video:FILE`) and
-#                               the PyPI `mcap` reader (scripts/check_mcap.py reads our recordings with it)
+#   scripts/setup.sh            the core: a C compiler, python3, ffmpeg (`--source video:FILE`), the
+#                               PyPI `mcap` reader (scripts/check_mcap.py reads our recordings with it),
+#                               and PyPI's eclipse-zenoh and rosbags (scripts/check_ros2.py reads our
+#                               ROS 2 topics with them)
 #   scripts/setup.sh --bench    also ONNX Runtime + NumPy, for `facepilot bench model`'s anchor
 #   scripts/setup.sh --camera   also libclang-dev (and V4L headers) for `--features camera`
 #   scripts/setup.sh --view     also what the windows need to run here: X client libraries, the
@@ -18,6 +20,7 @@ if [ ${#need[@]} -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y "${need[@]}"
 fi
 python3 -c "import mcap" 2>/dev/null || python3 -m pip install --quiet mcap
+python3 -c "import zenoh, rosbags" 2>/dev/null || python3 -m pip install --quiet eclipse-zenoh rosbags
 if [ "${1:-}" = "--camera" ]; then
   sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
   $sudo_cmd apt-get update

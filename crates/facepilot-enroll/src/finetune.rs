@@ -291,6 +291,7 @@ fn write_report(out: &Path, eval: &Evaluation, history: &[facepilot_train::Epoch
     w("report.json", serde_json::to_string_pretty(eval).unwrap_or_default())?;
     w("confusion.csv", eval.confusion_csv())?;
     facepilot_train::plot::confusion_png(eval, &out.join("confusion.png"))?;
+    facepilot_train::plot::per_class_png(eval, &out.join("per_class.png"))?;
     facepilot_train::plot::curves_png(history, &out.join("curves.png"))?;
     Ok(())
 }

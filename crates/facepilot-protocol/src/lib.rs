@@ -1,7 +1,7 @@
 //! facepilot's command link (DESIGN §5).
 //!
 //! Layout, in the order of a command's path: [`bindings`] (gesture → command profiles, TOML),
-//! [`command`] (the vocabulary), [`client`] (hello, seq, heartbeats, reconnect, re-send),
+//! [`command`] (the vocabulary), [`link`] (what a control loop needs of a transport), [`client`] (hello, seq, heartbeats, reconnect, re-send),
 //! [`message`] (the JSON messages), [`frame`] (newline framing over TCP, datagrams over UDP),
 //! [`fragment`] (UDP fragmentation and compression), [`error`] (protocol errors → `error`
 //! replies), [`server`] (ports, TCP and UDP, heartbeats, state push; a backend moves the
@@ -13,6 +13,7 @@ pub mod command;
 pub mod error;
 pub mod fragment;
 pub mod frame;
+pub mod link;
 pub mod message;
 pub mod server;
 pub mod session;
@@ -22,6 +23,7 @@ pub use bindings::Profile;
 pub use client::{Client, ClientConfig, ClientEvent};
 pub use command::Command;
 pub use error::ProtocolError;
+pub use link::CommandLink;
 pub use message::{Ack, AckStatus, Message, Pose, RobotState};
 pub use server::{BackendRequest, Execution, RunningServer, ServerConfig, serve};
 pub use time::now_us;

@@ -11,6 +11,8 @@ pub const SPEEDS_MPS: [f32; 3] = [0.3, 0.6, 1.0];
 pub const TURN_STEP_RAD: f32 = PI / 6.0;
 /// Default camera step (DESIGN: 45°).
 pub const CAMERA_STEP_RAD: f32 = PI / 4.0;
+/// The fastest turn a velocity command may ask for, rad/s.
+pub const MAX_YAW_RATE: f32 = 2.0;
 
 /// What the robot is asked to do with its wheels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -21,6 +23,8 @@ pub enum Motion {
     Forward,
     /// Drive backward at the current speed.
     Backward,
+    /// Follow a velocity command (a ROS 2 `cmd_vel` twist): [`Controller::twist`].
+    Velocity,
 }
 
 /// The command-level state of one robot.
@@ -40,6 +44,9 @@ pub struct Controller {
     pub camera_yaw: f32,
     /// Turn step, radians.
     pub turn_step: f32,
+    /// The velocity command in force under [`Motion::Velocity`]: forward m/s, yaw rate rad/s
+    /// (counter-clockwise positive, REP 103).
+    pub twist: (f32, f32),
     /// The last command executed.
     pub last_command: Option<Command>,
 }
@@ -66,6 +73,7 @@ impl Controller {
             target_yaw: yaw,
             camera_yaw: 0.0,
             turn_step: TURN_STEP_RAD,
+            twist: (0.0, 0.0),
             last_command: None,
         }
     }
@@ -129,15 +137,54 @@ impl Controller {
         Ok(effect)
     }
 
+    /// Applies a velocity command (forward m/s, yaw rate rad/s), clamped to what the robot can
+    /// do. A zero twist brakes to a halt, the turn's momentum included (as a robot under
+    /// `cmd_vel` does), and is always obeyed; motion needs `ARM`, as for the discrete commands.
+    /// The state's `last_command` names the twist in our vocabulary (FWD/BWD by the forward
+    /// speed's sign, LT/RT for a turn on the spot, STOP for zero).
+    pub fn apply_twist(&mut self, linear: f32, angular: f32, current_yaw: f32) -> Result<(), String> {
+        let (linear, angular) = (finite_or_zero(linear), finite_or_zero(angular));
+        let zero = linear == 0.0 && angular == 0.0;
+        if !zero && !self.armed {
+            return Err(if self.stopped {
+                "cmd_vel ignored: stopped (DIS latched); send ARM first".into()
+            } else {
+                "cmd_vel ignored: motors disarmed; send ARM first".into()
+            });
+        }
+        let top = SPEEDS_MPS[SPEEDS_MPS.len() - 1];
+        self.twist = (linear.clamp(-top, top), angular.clamp(-MAX_YAW_RATE, MAX_YAW_RATE));
+        self.motion = Motion::Velocity;
+        self.target_yaw = current_yaw;
+        self.last_command = Some(match (linear, angular) {
+            (l, _) if l > 0.0 => Command::Forward,
+            (l, _) if l < 0.0 => Command::Backward,
+            (_, a) if a > 0.0 => Command::TurnLeft,
+            (_, a) if a < 0.0 => Command::TurnRight,
+            _ => Command::Stop,
+        });
+        Ok(())
+    }
+
+    /// The yaw rate it wants under a velocity command, rad/s (`None`: it holds a heading).
+    pub fn target_rate(&self) -> Option<f32> {
+        (self.armed && self.motion == Motion::Velocity).then_some(self.twist.1)
+    }
+
     /// The forward speed it wants, m/s (negative backwards).
     pub fn target_speed(&self) -> f32 {
         let v = SPEEDS_MPS[(self.speed_level.clamp(1, 3) - 1) as usize];
         match (self.armed, self.motion) {
             (true, Motion::Forward) => v,
             (true, Motion::Backward) => -v,
+            (true, Motion::Velocity) => self.twist.0,
             _ => 0.0,
         }
     }
+}
+
+fn finite_or_zero(x: f32) -> f32 {
+    if x.is_finite() { x } else { 0.0 }
 }
 
 /// Wraps an angle into (−π, π].

@@ -61,6 +61,8 @@ pub struct Snapshot {
     pub objects: Vec<ObjectState>,
     /// Each robot's lap clock, seconds (`None`: no course, or not started).
     pub lap_clock_s: Vec<Option<f64>>,
+    /// Each robot's velocity in its own frame: forward m/s, yaw rate rad/s (odometry's twist).
+    pub velocities: Vec<(f32, f32)>,
 }
 
 /// One object's place.
@@ -204,18 +206,29 @@ impl World {
 
     /// Applies a command to robot `i` (also feeds its watchdog).
     pub fn execute(&mut self, i: usize, c: Command) -> Result<(), String> {
-        let now = self.steps;
-        let Some(r) = self.robots.get_mut(i) else {
-            return Err(format!("no robot {i}"));
-        };
-        r.last_alive_step = now;
-        r.watchdog_tripped = false;
-        let yaw = yaw_of(&self.physics.bodies[r.body]);
+        let (r, yaw) = self.commanded(i)?;
         match r.ctl.apply(c, yaw)? {
             Effect::None => Ok(()),
             Effect::Pick => self.pick(i),
             Effect::Drop => self.drop_held(i),
         }
+    }
+
+    /// Applies a velocity command to robot `i` (forward m/s, yaw rate rad/s; a ROS 2 twist),
+    /// or says why not. Feeds its watchdog like any command.
+    pub fn drive(&mut self, i: usize, linear: f32, angular: f32) -> Result<(), String> {
+        let (r, yaw) = self.commanded(i)?;
+        r.ctl.apply_twist(linear, angular, yaw)
+    }
+
+    /// Robot `i`, its watchdog fed (a command came), and its heading now.
+    fn commanded(&mut self, i: usize) -> Result<(&mut RobotBody, f32), String> {
+        let now = self.steps;
+        let r = self.robots.get_mut(i).ok_or_else(|| format!("no robot {i}"))?;
+        r.last_alive_step = now;
+        r.watchdog_tripped = false;
+        let yaw = yaw_of(&self.physics.bodies[r.body]);
+        Ok((r, yaw))
     }
 
     fn front(&self, i: usize, ahead: f32) -> (Vector, f32) {
@@ -274,7 +287,11 @@ impl World {
         for i in 0..self.robots.len() {
             let yaw = yaw_of(&self.physics.bodies[self.robots[i].body]);
             let r = &mut self.robots[i];
-            let moving = r.ctl.target_speed() != 0.0 || (r.ctl.armed && wrap(r.ctl.target_yaw - yaw).abs() > 0.02);
+            let turning = match r.ctl.target_rate() {
+                Some(rate) => rate != 0.0,
+                None => r.ctl.armed && wrap(r.ctl.target_yaw - yaw).abs() > 0.02,
+            };
+            let moving = r.ctl.target_speed() != 0.0 || turning;
             // Counted in whole steps, so the halt lands exactly on the 500 ms step.
             if moving && !r.watchdog_tripped && self.steps - r.last_alive_step >= watchdog_steps {
                 let _ = r.ctl.apply(Command::Stop, yaw);
@@ -292,8 +309,18 @@ impl World {
             let [hx, hy, _] = ROBOT_HALF;
             let inertia = m * (hx * hx + hy * hy) / 3.0;
             let w = b.angvel().z;
-            let target = if r.ctl.armed { r.ctl.target_yaw } else { yaw };
-            let alpha = (K_YAW * wrap(target - yaw) - D_YAW * w).clamp(-MAX_ANG_ACCEL, MAX_ANG_ACCEL);
+            let alpha = match r.ctl.target_rate() {
+                // A velocity command: track the yaw rate, and hold the heading it ends on.
+                Some(rate) => {
+                    r.ctl.target_yaw = yaw;
+                    D_YAW * (rate - w)
+                }
+                None => {
+                    let target = if r.ctl.armed { r.ctl.target_yaw } else { yaw };
+                    K_YAW * wrap(target - yaw) - D_YAW * w
+                }
+            }
+            .clamp(-MAX_ANG_ACCEL, MAX_ANG_ACCEL);
             b.reset_forces(true);
             b.reset_torques(true);
             b.add_force(heading * f_fwd + left * f_lat, true);
@@ -391,6 +418,9 @@ impl World {
                 })
                 .collect(),
             lap_clock_s: self.robots.iter().map(|r| r.lap.as_ref().and_then(|l| l.elapsed_s(self.time_s()))).collect(),
+            velocities: (0..self.robots.len())
+                .map(|i| (self.speed(i), self.physics.bodies[self.robots[i].body].angvel().z))
+                .collect(),
         }
     }
 }

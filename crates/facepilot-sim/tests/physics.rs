@@ -166,3 +166,39 @@ fn a_scripted_lap_of_the_course_is_timed() {
     let lap = p.lap_time_s.unwrap();
     assert!(lap > 5.0 && lap < 30.0, "lap {lap}");
 }
+
+#[test]
+fn a_velocity_command_drives_and_turns_by_rate_times_time() {
+    let mut w = one_robot(Arena::standard());
+    // Motion needs ARM; a zero twist is always obeyed.
+    assert!(w.drive(0, 0.5, 0.0).unwrap_err().contains("ARM"));
+    w.drive(0, 0.0, 0.0).unwrap();
+    w.execute(0, Command::Arm).unwrap();
+    // A timed turn on the spot, as a ROS 2 teleop sends it: 1 rad/s for the turn step.
+    let step = 30f32.to_radians();
+    w.drive(0, 0.0, 1.0).unwrap();
+    assert_eq!(w.state(0, 0).last_command, Some(Command::TurnLeft));
+    run_alive(&mut w, step as f64);
+    w.drive(0, 0.0, 0.0).unwrap();
+    run_alive(&mut w, 1.0);
+    let yaw = w.state(0, 0).pose.yaw;
+    assert!((yaw - step).abs() < 2f32.to_radians(), "turned {}° for 30°", yaw.to_degrees());
+    // Forward at 0.5 m/s, clamped to the top speed beyond it, and a halt.
+    w.drive(0, 0.5, 0.0).unwrap();
+    run_alive(&mut w, 1.0);
+    assert!((w.speed(0) - 0.5).abs() < 0.03, "{}", w.speed(0));
+    w.drive(0, 9.0, f32::NAN).unwrap();
+    run_alive(&mut w, 1.0);
+    assert!((w.speed(0) - 1.0).abs() < 0.03, "{}", w.speed(0));
+    w.drive(0, 0.0, 0.0).unwrap();
+    assert_eq!(w.state(0, 0).last_command, Some(Command::Stop));
+    run_alive(&mut w, 1.0);
+    assert!(w.speed(0).abs() < 0.01);
+    // Silence while moving: the watchdog halts it.
+    w.drive(0, -0.3, 0.0).unwrap();
+    for _ in 0..(STEP_HZ as usize) {
+        w.step();
+    }
+    assert!(w.speed(0).abs() < 0.01, "drove on without commands: {}", w.speed(0));
+    assert_eq!(w.watchdog_stops, 1);
+}

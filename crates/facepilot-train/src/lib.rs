@@ -5,13 +5,12 @@
 //! [`pretrain`] (frame pre-training), [`train`] (one run: epochs, early stopping, checkpoints),
 //! [`metrics`] (`metrics.csv`), [`predict`] (a model's logits on the evaluation windows),
 //! [`cv`] (folds, hold-outs and k-fold cross-validation), [`eval`] (the report), [`plot`]
-//! (confusion matrix and training curves as PNG), [`error`].
+//! (confusion matrix, training curves, per-class bars and latency histograms as PNG, by plotters), [`error`].
 
 pub mod clips;
 pub mod cv;
 pub mod error;
 pub mod eval;
-mod font;
 pub mod metrics;
 pub mod plot;
 pub mod predict;

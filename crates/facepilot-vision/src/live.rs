@@ -1,8 +1,8 @@
 //! The real-time loop shared by `control --source` and `demo`: frames → recognizer → events →
 //! commands over the link, acks and robot state back, all of it kept in a [`SessionLog`];
 //! optionally something that steers the synthetic actor from the robot's state (the demo's
-//! pilot, a [`Steer`]). Runs on the calling thread; the link lives on the tokio runtime the
-//! caller entered.
+//! pilot, a [`Steer`]). Runs on the calling thread; the link (our own [`Client`], on the tokio
+//! runtime the caller entered, or any other [`CommandLink`]) carries the commands.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use facepilot_gestures::CLASSES;
 use facepilot_protocol::message::{RobotState, Welcome};
-use facepilot_protocol::{AckStatus, Client, ClientEvent, Command, now_us};
+use facepilot_protocol::{AckStatus, Client, ClientEvent, Command, CommandLink, now_us};
 
 use crate::calibrate::{Adjustment, calibration_text};
 use crate::monitor::{CommandStatus, LiveFrame, LogEntry};
@@ -160,7 +160,7 @@ fn record_ack(log: &mut SessionLog, ack: facepilot_protocol::Ack, round_trip_us:
 pub fn run_loop(
     source: &mut dyn FrameSource,
     pipeline: &mut Pipeline,
-    client: &mut Client,
+    client: &mut dyn CommandLink,
     opts: LoopOptions,
 ) -> Result<(SessionLog, Option<RobotState>), LiveError> {
     let mut log = SessionLog::default();

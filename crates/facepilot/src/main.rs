@@ -12,6 +12,8 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once per run: the size of its largest arguments costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand, Debug)]
 enum Command {
     /// The whole system on one machine: simulator, synthetic actor, recognizer, link; a summary.

@@ -131,3 +131,32 @@ fn the_space_bar_and_ctrl_c_send_stop_whatever_the_face_does() {
     assert!(text.contains("EMERGENCY STOP"), "{text}");
     rt.block_on(sim.shutdown());
 }
+
+#[test]
+fn ros2_flags_say_how_to_get_ros2_or_what_they_need() {
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_facepilot")).args(args).output().unwrap();
+        (out.status.success(), String::from_utf8_lossy(&out.stderr).to_string())
+    };
+    if cfg!(feature = "ros2") {
+        // Built with ROS 2: --ros2 takes no --connect, and a bad namespace is named.
+        let (ok, e) = run(&["control", "--ros2", "--connect", "127.0.0.1:1", "--source", "synthetic"]);
+        assert!(!ok && e.contains("drop --connect"), "{e}");
+        let (ok, e) = run(&["control", "--ros2", "--namespace", "/9x", "--source", "synthetic", "--calibrate", "0"]);
+        assert!(!ok && e.contains("namespace"), "{e}");
+        let (ok, e) = run(&["sim", "--ros2", "--zenoh-listen", "tcp/0.0.0.0:7447", "--duration", "1"]);
+        assert!(!ok && e.contains("not TLS"), "{e}");
+    } else {
+        for args in [
+            &["control", "--ros2", "--source", "synthetic"][..],
+            &["sim", "--ros2", "--duration", "1"],
+            &["demo", "--ros2", "--headless", "--duration", "1"],
+        ] {
+            let (ok, e) = run(args);
+            assert!(!ok && e.contains("--features ros2"), "{args:?}: {e}");
+        }
+    }
+    // Either way, --control needs somewhere to send.
+    let (ok, e) = run(&["control", "--source", "synthetic", "--calibrate", "0"]);
+    assert!(!ok && e.contains("--connect"), "{e}");
+}

@@ -1,5 +1,6 @@
 //! `facepilot control --connect ADDR`: drive a robot from a frame source through the recognizer
-//! (`--source`), or from the keyboard (`--keyboard`).
+//! (`--source`), or from the keyboard (`--keyboard`); with `--ros2` (feature `ros2`), a ROS 2
+//! robot over Zenoh instead.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -9,7 +10,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use crossterm::event::{Event, EventStream, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use crossterm::{cursor, execute, terminal};
-use facepilot_protocol::{AckStatus, Client, ClientEvent, Command};
+use facepilot_protocol::{AckStatus, Client, ClientEvent, Command, CommandLink};
 use facepilot_vision::recorder::ImageFormat;
 use facepilot_vision::{FaceMode, Monitor, Pace, Pipeline, SourceOptions, StopButton};
 
@@ -19,15 +20,19 @@ use super::{Link, runtime};
 /// Arguments of `facepilot control`.
 #[derive(Args, Debug)]
 pub struct ControlArgs {
-    /// host:port of the robot's port.
+    /// host:port of the robot's port (not with --ros2).
     #[arg(long)]
-    connect: String,
+    connect: Option<String>,
     /// Drive from the keyboard.
     #[arg(long, conflicts_with = "source")]
     keyboard: bool,
     /// Frames to recognise: synthetic[:SUBJECT], frames:DIR, video:FILE, replay:FILE, camera[:N].
     #[arg(long)]
     source: Option<String>,
+    /// With --source synthetic: the actor's script (`<seconds> <gesture>` per line) instead of
+    /// random gestures.
+    #[arg(long, value_name = "FILE", requires = "source")]
+    script: Option<PathBuf>,
     /// The model folder.
     #[arg(long, default_value = "models/default")]
     model: PathBuf,
@@ -70,6 +75,37 @@ pub struct ControlArgs {
     window: WindowArgs,
     #[command(flatten)]
     link: Link,
+    #[command(flatten)]
+    ros2: super::ros2::Ros2Args,
+    /// With --ros2: the robot's namespace (its cmd_vel is <NAMESPACE>/cmd_vel).
+    #[cfg(feature = "ros2")]
+    #[arg(long, default_value = "/", requires = "ros2")]
+    namespace: String,
+    /// With --ros2: publish geometry_msgs/msg/TwistStamped (what Jazzy's diff_drive_controller
+    /// takes), stamped with the frame's capture time, instead of Twist.
+    #[cfg(feature = "ros2")]
+    #[arg(long, requires = "ros2")]
+    twist_stamped: bool,
+    /// With --ros2: the turn rate of LT/RT, rad/s (a turn lasts the turn step at this rate).
+    #[cfg(feature = "ros2")]
+    #[arg(long, default_value_t = 1.0, requires = "ros2")]
+    turn_rate: f64,
+}
+
+impl ControlArgs {
+    /// Where the commands go, for the user.
+    fn target(&self) -> String {
+        #[cfg(feature = "ros2")]
+        if self.ros2.ros2 {
+            return format!("ROS 2 {}", self.namespace);
+        }
+        self.connect.clone().unwrap_or_default()
+    }
+
+    /// `--connect`'s address (required without --ros2).
+    fn address(&self) -> Result<&str> {
+        self.connect.as_deref().context("say where the robot is: --connect HOST:PORT (or --ros2 for a ROS 2 robot)")
+    }
 }
 
 const HELP: &str = "\
@@ -96,6 +132,14 @@ pub fn key_command(key: &KeyEvent) -> Option<Command> {
 
 /// Runs `facepilot control`.
 pub fn run(a: ControlArgs) -> Result<()> {
+    a.ros2.check_built()?;
+    anyhow::ensure!(
+        !(a.ros2.ros2 && a.connect.is_some()),
+        "--ros2 publishes on Zenoh: drop --connect (give --zenoh-connect ENDPOINT for a router elsewhere)"
+    );
+    if !a.ros2.ros2 {
+        a.address()?;
+    }
     if let Some(spec) = a.source.clone() {
         if a.gui && super::window::available() {
             super::window::leave_a_core_to_the_recognizer();
@@ -111,13 +155,18 @@ pub fn run(a: ControlArgs) -> Result<()> {
     }
     anyhow::ensure!(a.keyboard, "say how to control: --source SOURCE (the recognizer) or --keyboard");
     anyhow::ensure!(
+        !a.ros2.ros2,
+        "--keyboard speaks our own link; for a ROS 2 robot use `ros2 run teleop_twist_keyboard teleop_twist_keyboard`"
+    );
+    anyhow::ensure!(
         crossterm::tty::IsTty::is_tty(&std::io::stdin()),
         "--keyboard needs an interactive terminal (stdin is not a TTY); use `facepilot send` from scripts"
     );
-    let config = a.link.config(&a.connect)?;
+    let addr = a.address()?.to_string();
+    let config = a.link.config(&addr)?;
     runtime()?.block_on(async move {
         terminal::enable_raw_mode().context("switching the terminal to raw mode")?;
-        let result = drive(Client::start(config), &a.connect).await;
+        let result = drive(Client::start(config), &addr).await;
         let _ = terminal::disable_raw_mode();
         println!();
         result
@@ -202,28 +251,37 @@ async fn drive(mut client: Client, addr: &str) -> Result<()> {
     }
 }
 
-/// `--source`: the recognizer loop against the robot at `--connect`.
-fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) -> Result<()> {
-    facepilot_model::infer::set_threads(1);
-    let (config, net) = facepilot_model::folder::load(&a.model)?;
-    let profile = super::profile_for(a.profile.as_deref(), &a.model)?;
-    let opts = SourceOptions {
-        pace: if a.fast { Pace::Fast } else { Pace::RealTime },
-        seconds: a.duration.unwrap_or(60.0) as f32,
-        // The synthetic actor, like a user told to, keeps a neutral face while the loop calibrates.
-        rest_s: facepilot_vision::calibrate::lead_s(a.calibrate, config.window_span()) as f32,
-        ..SourceOptions::default()
-    };
-    let mut source = facepilot_vision::source::open(spec, &opts).with_context(|| format!("opening {spec}"))?;
-    let mode = if a.true_face { FaceMode::Truth } else { FaceMode::Detector };
-    let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
-    eprintln!("{} → {} (model {})", source.describe(), a.connect, a.model.display());
-    if a.calibrate > 0.0 {
-        eprintln!("calibrating for {} s: keep a neutral face", a.calibrate);
+/// The link the recognizer's commands take: our own to `--connect`, or ROS 2's topics.
+fn open_link(a: &ControlArgs) -> Result<Box<dyn CommandLink>> {
+    #[cfg(feature = "ros2")]
+    if a.ros2.ros2 {
+        let namespace = facepilot_ros2::keys::namespace(&a.namespace).map_err(anyhow::Error::msg)?;
+        anyhow::ensure!(
+            a.turn_rate.is_finite() && a.turn_rate > 0.0,
+            "--turn-rate {} is not a turn rate: give rad/s, more than 0",
+            a.turn_rate
+        );
+        let opts = facepilot_ros2::TeleopOptions {
+            zenoh: a.ros2.zenoh.options(("tcp/localhost:7447", ""), facepilot_ros2::Mode::Peer),
+            keys: a.ros2.zenoh.keys(),
+            namespace,
+            twist_stamped: a.twist_stamped,
+            motion: facepilot_ros2::Motion { turn_rate: a.turn_rate, ..Default::default() },
+        };
+        let link = facepilot_ros2::Ros2Link::start(opts).context("joining ROS 2 over Zenoh")?;
+        eprintln!("publishing on {}", link.topics.join(", "));
+        if !link.robot_seen {
+            eprintln!(
+                "warning: nothing subscribes to {}cmd_vel yet (is the robot up, and on the same Zenoh router?); \
+                 commands go out anyway",
+                if a.namespace == "/" { "/".to_string() } else { format!("{}/", a.namespace.trim_end_matches('/')) }
+            );
+        }
+        eprintln!("(pub/sub has no acks: the summary counts commands sent, not executed)");
+        return Ok(Box::new(link));
     }
-    let rt = runtime()?;
-    let _guard = rt.enter();
-    let mut cc = a.link.config(&a.connect)?;
+    let addr = a.address()?;
+    let mut cc = a.link.config(addr)?;
     cc.loop_liveness = true; // a stalled loop halts the robot, however alive the socket
     let name = cc.client.clone();
     let mut client = Client::start(cc);
@@ -233,6 +291,40 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
              and each of you may see the other's motion commands refuse yours as stale (give --client a name of your own)"
         );
     }
+    Ok(Box::new(client))
+}
+
+/// `--source`: the recognizer loop against the robot at `--connect` (or on ROS 2).
+fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) -> Result<()> {
+    facepilot_model::infer::set_threads(1);
+    let (config, net) = facepilot_model::folder::load(&a.model)?;
+    let profile = super::profile_for(a.profile.as_deref(), &a.model)?;
+    let script = match &a.script {
+        Some(p) => {
+            anyhow::ensure!(spec.starts_with("synthetic"), "--script is for --source synthetic[:SUBJECT]");
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            Some(facepilot_data::actor::Script::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?)
+        }
+        None => None,
+    };
+    let opts = SourceOptions {
+        script,
+        pace: if a.fast { Pace::Fast } else { Pace::RealTime },
+        seconds: a.duration.unwrap_or(60.0) as f32,
+        // The synthetic actor, like a user told to, keeps a neutral face while the loop calibrates.
+        rest_s: facepilot_vision::calibrate::lead_s(a.calibrate, config.window_span()) as f32,
+        ..SourceOptions::default()
+    };
+    let mut source = facepilot_vision::source::open(spec, &opts).with_context(|| format!("opening {spec}"))?;
+    let mode = if a.true_face { FaceMode::Truth } else { FaceMode::Detector };
+    let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
+    eprintln!("{} → {} (model {})", source.describe(), a.target(), a.model.display());
+    if a.calibrate > 0.0 {
+        eprintln!("calibrating for {} s: keep a neutral face", a.calibrate);
+    }
+    let rt = runtime()?;
+    let _guard = rt.enter();
+    let mut client = open_link(a)?;
     let monitor = gui.map(|ready| {
         let m = Monitor::new(&source.describe(), pipeline.classes(), pipeline.thresholds());
         ready.send(m.clone());
@@ -252,8 +344,8 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
         monitor: monitor.clone(),
         stop_button: Some(button),
     };
-    let (log, _) = facepilot_vision::run_loop(source.as_mut(), &mut pipeline, &mut client, lo)?;
-    client.shutdown();
+    let (log, _) = facepilot_vision::run_loop(source.as_mut(), &mut pipeline, client.as_mut(), lo)?;
+    drop(client); // our link stops; a ROS 2 one leaves the robot with a zero twist
     let truth = source.actor_mut().map(|actor| actor.performances.clone());
     let summary = facepilot_demo::summarise(&log, truth.as_deref());
     if let Some(p) = &a.summary {

@@ -11,7 +11,7 @@ use clap::Args;
 use facepilot_data::actor::Script;
 use facepilot_demo::{Pilot, Summary, summarise};
 use facepilot_protocol::server::ServerConfig;
-use facepilot_protocol::{Client, ClientConfig};
+use facepilot_protocol::{Client, ClientConfig, CommandLink};
 use facepilot_sim::{Arena, World, server::start};
 use facepilot_vision::recorder::ImageFormat;
 use facepilot_vision::source::SyntheticSource;
@@ -95,12 +95,21 @@ pub struct DemoArgs {
     /// No per-event log.
     #[arg(long)]
     no_log: bool,
+    /// Write charts of the session here: latency.png (histograms of capture → sent, sent → ack
+    /// and capture → executed, per command).
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
     #[command(flatten)]
     window: WindowArgs,
+    /// Every command crosses Zenoh as ROS 2 messages (`cmd_vel`, `facepilot/command`), to the
+    /// simulator as a ROS 2 robot behind a router on a loopback port (feature `ros2`).
+    #[arg(long)]
+    ros2: bool,
 }
 
 /// Runs `facepilot demo`.
 pub fn run(a: DemoArgs) -> Result<()> {
+    super::ros2::check_built(a.ros2)?;
     let windowed = !a.headless && super::window::available();
     if windowed {
         super::window::leave_a_core_to_the_recognizer();
@@ -112,6 +121,23 @@ pub fn run(a: DemoArgs) -> Result<()> {
     sc.port = 0;
     let sim = rt.block_on(start(World::new(arena.clone(), &names), sc)).context("starting the simulator")?;
     let addr = format!("127.0.0.1:{}", sim.server.ports[0].tcp);
+    #[cfg(feature = "ros2")]
+    let (addr, _bridge) = if a.ros2 {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+        let addr = format!("tcp/127.0.0.1:{port}");
+        let opts = facepilot_ros2::SimBridgeOptions {
+            zenoh: facepilot_ros2::ZenohOptions {
+                mode: facepilot_ros2::Mode::Router,
+                listen: vec![addr.clone()],
+                ..Default::default()
+            },
+            keys: facepilot_ros2::KeyStyle::Rmw { domain: 0 },
+            namespaces: vec!["/r0".into()],
+        };
+        (addr, Some(facepilot_ros2::sim_bridge::start(opts, sim.direct.clone(), sim.snapshots.clone())?))
+    } else {
+        (addr, None)
+    };
     let window = a.window.clone();
     let handle = rt.handle().clone();
     let pilot = Pilot::new(&arena).map_err(anyhow::Error::msg)?;
@@ -124,6 +150,28 @@ pub fn run(a: DemoArgs) -> Result<()> {
     };
     let _ = rt.block_on(sim.shutdown());
     summary.map(|_| ())
+}
+
+/// The demo's link to the simulator at `addr`: ours, or (`ros2`) ROS 2 topics through the
+/// Zenoh router there; either way the pilot gets the robot's state and the commands their acks.
+fn open_link(ros2: bool, addr: &str) -> Result<Box<dyn CommandLink>> {
+    #[cfg(feature = "ros2")]
+    if ros2 {
+        let opts = facepilot_ros2::TeleopOptions {
+            zenoh: facepilot_ros2::ZenohOptions { connect: vec![addr.into()], ..Default::default() },
+            keys: facepilot_ros2::KeyStyle::Rmw { domain: 0 },
+            namespace: "/r0".into(),
+            twist_stamped: true,
+            motion: Default::default(),
+        };
+        return Ok(Box::new(facepilot_ros2::Ros2Link::start(opts).context("joining ROS 2 over Zenoh")?));
+    }
+    let _ = ros2;
+    let mut cc = ClientConfig::new(addr, "demo", "r0");
+    cc.subscribe = true; // the pilot watches the robot's state
+    let mut client = Client::start(cc);
+    wait_connected(&mut client, Duration::from_secs(5))?;
+    Ok(Box::new(client))
 }
 
 /// The actor, the recognizer and the link against the simulator at `addr`, until the course is
@@ -176,15 +224,13 @@ fn drive(
     let mut source = SyntheticSource::with_actor(actor, a.subject, seconds as f32, 160, pace);
     let quiet = a.quiet;
     if !quiet {
-        eprintln!("simulator on {addr}; {}; model {}; face: {:?}", source.describe(), a.model.display(), a.face);
+        let over = if a.ros2 { "ROS 2 over Zenoh at " } else { "" };
+        eprintln!("simulator on {over}{addr}; {}; model {}; face: {:?}", source.describe(), a.model.display(), a.face);
         if a.calibrate > 0.0 {
             eprintln!("calibrating for {} s on the actor's resting face", a.calibrate);
         }
     }
-    let mut cc = ClientConfig::new(addr, "demo", "r0");
-    cc.subscribe = true; // the pilot watches the robot's state
-    let mut client = Client::start(cc);
-    wait_connected(&mut client, Duration::from_secs(5))?;
+    let mut client = open_link(a.ros2, addr)?;
     let monitor = gui.map(|ready| {
         let m = Monitor::new(&source.describe(), pipeline.classes(), pipeline.thresholds());
         ready.send(m.clone());
@@ -200,8 +246,8 @@ fn drive(
         stop_button: monitor.as_ref().map(Monitor::stop_button),
         monitor: monitor.clone(),
     };
-    let (log, _) = run_loop(&mut source, &mut pipeline, &mut client, opts)?;
-    client.shutdown();
+    let (log, _) = run_loop(&mut source, &mut pipeline, client.as_mut(), opts)?;
+    drop(client);
     let mut summary = summarise(&log, Some(&source.actor().performances));
     if a.fast {
         // Fast frames carry the actor's 30 FPS clock, which runs ahead of the wall clock the link
@@ -216,10 +262,36 @@ fn drive(
             summary.executed_ratio * 100.0
         ));
     }
+    if let Some(dir) = &a.plots {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        facepilot_train::plot::latency_png(&latencies(&log, a.fast), &dir.join("latency.png"))?;
+    }
     if let Some(p) = &a.json {
         std::fs::write(p, serde_json::to_string_pretty(&summary)?)
             .with_context(|| format!("writing {}", p.display()))?;
     }
     println!("{}", summary.text());
     Ok(summary)
+}
+
+/// Each command's latencies, ms, for `--plots` (with `--fast` the capture clock is the actor's,
+/// so only the round trip means anything).
+fn latencies(log: &facepilot_vision::SessionLog, fast: bool) -> Vec<(&'static str, Vec<f64>)> {
+    let ms = |us: u64| us as f64 / 1e3;
+    let acked = || log.sent.iter().filter_map(|s| log.acks.get(&s.seq).map(|a| (s, a)));
+    let mut out = Vec::new();
+    if !fast {
+        out.push((
+            "capture → sent",
+            log.sent.iter().map(|s| ms(s.sent_at_us.saturating_sub(s.captured_at_us))).collect(),
+        ));
+    }
+    out.push(("sent → ack", acked().map(|(_, a)| ms(a.round_trip_us)).collect()));
+    if !fast {
+        out.push((
+            "capture → executed",
+            acked().map(|(s, a)| ms(a.executed_at_us.saturating_sub(s.captured_at_us))).collect(),
+        ));
+    }
+    out
 }

@@ -24,7 +24,7 @@ pub struct EvalArgs {
     /// The data: ROOT/<class>/<clip>/<frame>.png (+ subjects.csv, clips.jsonl).
     #[arg(long)]
     data: PathBuf,
-    /// Where to write report.md, report.json, confusion.csv/.png and curves.png.
+    /// Where to write report.md, report.json, confusion.csv/.png, per_class.png and curves.png.
     #[arg(long)]
     out: Option<PathBuf>,
     /// Clips per inference batch.
@@ -120,6 +120,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         w("report.json", serde_json::to_string_pretty(&e)?)?;
         w("confusion.csv", e.confusion_csv())?;
         plot::confusion_png(&e, &out.join("confusion.png"))?;
+        plot::per_class_png(&e, &out.join("per_class.png"))?;
         let metrics =
             if a.model.is_dir() { a.model.join("metrics.csv") } else { a.model.with_file_name("metrics.csv") };
         if metrics.is_file() {

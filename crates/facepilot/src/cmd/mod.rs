@@ -13,6 +13,7 @@ pub mod generate;
 pub mod info;
 pub mod predict;
 pub mod robot;
+pub mod ros2;
 pub mod send;
 pub mod sim;
 pub mod stop_keys;

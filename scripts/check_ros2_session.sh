@@ -10,6 +10,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="${CARGO_TARGET_DIR:-target}/release/facepilot"
+if ! "$bin" sim --help 2>/dev/null | grep -q -- --zenoh-listen; then
+  echo "$bin was built without ROS 2: cargo build --release --workspace --all-targets --features facepilot/ros2" >&2
+  exit 1
+fi
 venv="${FACEPILOT_ROS2_VENV:-$HOME/.cache/facepilot-ros2-venv}"
 if ! "$venv/bin/python" -c "import zenoh, rosbags" 2>/dev/null; then
   python3 -m venv "$venv"

@@ -24,6 +24,14 @@ pub enum CdrError {
     /// An encapsulation we do not read (only plain CDR, either byte order).
     #[error("CDR encapsulation {0:#06x} is not plain CDR (0x0000 big-endian, 0x0001 little-endian)")]
     Encapsulation(u16),
+    /// More bytes than the message and its end padding: not this type.
+    #[error("{extra} bytes beyond a {ty}: another type on this topic?")]
+    Trailing {
+        /// The message type.
+        ty: &'static str,
+        /// Bytes left over.
+        extra: usize,
+    },
     /// The body does not hold the message.
     #[error("malformed {ty}: {source}")]
     Body {
@@ -53,7 +61,12 @@ pub fn decode<M: RosMessage>(bytes: &[u8]) -> Result<M, CdrError> {
         0x0000 => cdr_encoding::from_bytes::<M, byteorder::BigEndian>(body),
         other => return Err(CdrError::Encapsulation(other)),
     };
-    read.map(|(m, _)| m).map_err(|source| CdrError::Body { ty: M::NAME, source })
+    let (m, used) = read.map_err(|source| CdrError::Body { ty: M::NAME, source })?;
+    // A writer may pad the end to 4 bytes; more than that is another type's sample.
+    if body.len() - used.min(body.len()) > 3 {
+        return Err(CdrError::Trailing { ty: M::NAME, extra: body.len() - used });
+    }
+    Ok(m)
 }
 
 /// `builtin_interfaces/msg/Time`.

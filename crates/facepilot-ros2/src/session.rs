@@ -67,6 +67,21 @@ pub struct ZenohOptions {
     pub config_file: Option<PathBuf>,
     /// Allow plain TCP or no authentication off loopback.
     pub insecure: bool,
+    /// Endpoints to connect to when neither `connect` nor the configuration file name any.
+    pub fallback_connect: Vec<String>,
+    /// Endpoints to listen on when neither `listen` nor the configuration file name any.
+    pub fallback_listen: Vec<String>,
+}
+
+/// Every endpoint a configuration value names, whatever its shape (a list, a list per mode,
+/// `{locators: […]}` entries): its strings holding a `/`.
+fn endpoints_in(v: &serde_json::Value, out: &mut Vec<String>) {
+    match v {
+        serde_json::Value::String(s) if s.contains('/') => out.push(s.clone()),
+        serde_json::Value::Array(a) => a.iter().for_each(|x| endpoints_in(x, out)),
+        serde_json::Value::Object(o) => o.values().for_each(|x| endpoints_in(x, out)),
+        _ => {}
+    }
 }
 
 /// Whether an endpoint (`proto/host:port[#…]`) stays on this machine.
@@ -99,27 +114,39 @@ impl ZenohOptions {
         // As rmw_zenoh: no multicast scouting; peers meet through the endpoints given.
         c.insert_json5("scouting/multicast/enabled", "false").map_err(bad)?;
         let list = |v: &[String]| serde_json_list(v);
-        if !self.connect.is_empty() {
-            c.insert_json5("connect/endpoints", &list(&self.connect)).map_err(bad)?;
-        }
-        // Zenoh's own defaults listen on every interface (a router on 7447, a peer on a
-        // random port): with no --zenoh-listen we listen on loopback only (a peer, for peers on
-        // this machine) or not at all.
-        // A configuration file's own endpoints stand, and are checked like ours.
-        let from_file = |c: &zenoh::Config, key: &str| -> Vec<String> {
+        // A configuration file's own endpoints stand (we add ours only where it names none),
+        // and are checked like ours.
+        let from_file = |c: &zenoh::Config, key: &str| -> Result<Option<Vec<String>>, Ros2Error> {
             let default = zenoh::Config::default().get_json(key).unwrap_or_default();
             let set = c.get_json(key).unwrap_or_default();
-            if set == default { vec![] } else { serde_json::from_str(&set).unwrap_or_default() }
+            if set == default {
+                return Ok(None);
+            }
+            let v: serde_json::Value =
+                serde_json::from_str(&set).map_err(|e| Ros2Error::Config(format!("zenoh configuration {key}: {e}")))?;
+            let mut found = Vec::new();
+            endpoints_in(&v, &mut found);
+            Ok(Some(found))
         };
-        let (file_listen, file_connect) = (from_file(&c, "listen/endpoints"), from_file(&c, "connect/endpoints"));
-        let listen = match (self.listen.is_empty(), file_listen.is_empty(), self.mode) {
-            (false, _, _) => self.listen.clone(),
-            (true, false, _) => file_listen,
-            (true, true, Mode::Peer) => vec!["tcp/127.0.0.1:0".to_string()],
-            (true, true, _) => vec![],
+        let (file_listen, file_connect) = (from_file(&c, "listen/endpoints")?, from_file(&c, "connect/endpoints")?);
+        let choose = |ours: &[String], file: &Option<Vec<String>>, fallback: &[String]| match (ours.is_empty(), file) {
+            (false, _) => (Some(ours.to_vec()), ours.to_vec()),
+            (true, Some(f)) => (None, f.clone()),
+            (true, None) => (Some(fallback.to_vec()), fallback.to_vec()),
         };
-        c.insert_json5("listen/endpoints", &list(&listen)).map_err(bad)?;
-        let connect = if self.connect.is_empty() { file_connect } else { self.connect.clone() };
+        let (set_connect, connect) = choose(&self.connect, &file_connect, &self.fallback_connect);
+        // Zenoh's own defaults listen on every interface (a router on 7447, a peer on a
+        // random port): with nothing given we listen on loopback only (a peer, for peers on
+        // this machine) or not at all.
+        let loopback = if self.mode == Mode::Peer { vec!["tcp/127.0.0.1:0".to_string()] } else { vec![] };
+        let fallback_listen = if self.fallback_listen.is_empty() { loopback } else { self.fallback_listen.clone() };
+        let (set_listen, listen) = choose(&self.listen, &file_listen, &fallback_listen);
+        if let Some(l) = set_connect.filter(|l| !l.is_empty()) {
+            c.insert_json5("connect/endpoints", &list(&l)).map_err(bad)?;
+        }
+        if let Some(l) = set_listen {
+            c.insert_json5("listen/endpoints", &list(&l)).map_err(bad)?;
+        }
         if !self.insecure {
             // A user (to connect with) or a dictionary of users (to accept).
             let set = |key: &str| c.get_json(key).is_ok_and(|v| !v.is_empty() && v != "null");

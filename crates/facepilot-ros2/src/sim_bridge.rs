@@ -82,7 +82,15 @@ fn frame(namespace: &str, name: &str) -> String {
 /// A velocity command from a `cmd_vel` sample: `Twist` or `TwistStamped`, told apart by the
 /// type in an rmw key, or by size on a bridge key (a `Twist` is 52 bytes with its header).
 fn twist_of(key: &str, payload: &[u8]) -> Result<Twist, String> {
-    let stamped = if key.contains("::dds_::") { key.contains("TwistStamped_") } else { payload.len() != 52 };
+    let stamped = if key.contains("::dds_::") {
+        match key.rsplit('/').nth(1) {
+            Some("geometry_msgs::msg::dds_::Twist_") => false,
+            Some("geometry_msgs::msg::dds_::TwistStamped_") => true,
+            other => return Err(format!("{} on cmd_vel: not a Twist or TwistStamped", other.unwrap_or("?"))),
+        }
+    } else {
+        payload.len() > 56 // a Twist is 52 bytes with its header, 56 padded
+    };
     if stamped {
         decode::<TwistStamped>(payload).map(|t| t.twist).map_err(|e| e.to_string())
     } else {
@@ -265,13 +273,21 @@ fn publish_loop(
     let mut next = std::time::Instant::now();
     let mut tick = 0u64;
     while !stop.load(Ordering::Relaxed) {
-        // What the robots judged goes out at once; odometry on its clock.
+        // What the robots judged goes out at once; odometry on its clock, however busy.
+        let mut publish = |(i, a): (usize, Applied)| {
+            if let (Some(r), Ok(json)) = (robots.get_mut(i), serde_json::to_string(&a)) {
+                let _ = r.applied.put(&StringMsg { data: json });
+            }
+        };
         match applied.recv_timeout(next.saturating_duration_since(std::time::Instant::now())) {
-            Ok((i, a)) => {
-                if let (Some(r), Ok(json)) = (robots.get_mut(i), serde_json::to_string(&a)) {
-                    let _ = r.applied.put(&StringMsg { data: json });
+            Ok(first) => {
+                publish(first);
+                while let Ok(more) = applied.try_recv() {
+                    publish(more);
                 }
-                continue;
+                if std::time::Instant::now() < next {
+                    continue;
+                }
             }
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => std::thread::sleep(period),

@@ -136,7 +136,7 @@ impl Planner {
             Command::TurnLeft | Command::TurnRight => {
                 let dir = if c == Command::TurnLeft { 1.0 } else { -1.0 };
                 let secs = self.motion.turn_step / self.motion.turn_rate;
-                self.turn = Some((dir, now + (secs * 1e6) as u64));
+                self.turn = Some((dir, now.saturating_add((secs * 1e6).min(60e6) as u64)));
                 vec![self.motion_now(now)]
             }
             Command::Stop => vec![self.halt()],
@@ -435,23 +435,32 @@ impl Loop {
                     stalled = false;
                     let now = now_us();
                     if let Some((g, p)) = &gesture {
-                        let json = format!(
-                            "{{\"gesture\":{g:?},\"probability\":{p:.3},\"command\":\"{command}\",\"captured_at_us\":{}}}",
-                            captured_at_us.unwrap_or(now)
-                        );
-                        report("publishing facepilot/gesture", self.pubs.gesture.put(&StringMsg { data: json }));
+                        let probability = if p.is_finite() { (*p as f64 * 1e3).round() / 1e3 } else { 0.0 };
+                        let json = serde_json::json!({
+                            "gesture": g,
+                            "probability": probability,
+                            "command": command.code(),
+                            "captured_at_us": captured_at_us.unwrap_or(now),
+                        });
+                        let data = json.to_string();
+                        report("publishing facepilot/gesture", self.pubs.gesture.put(&StringMsg { data }));
                     }
                     let (refused, outs) = self.planner.command(command, now);
                     if let Some(why) = refused {
                         let _ = self.events.send(ClientEvent::Dropped { seq, command, reason: why.into() });
                     }
-                    let mut first = true;
+                    // The ack comes from the sample that carries the command itself: the code on
+                    // facepilot/command when there is one (DIS's halt twist goes first), else the twist.
+                    let mut acked_by = None;
                     for out in outs {
+                        let discrete = matches!(out, Out::Discrete(_));
                         let sent = self.publish(out, captured_at_us.unwrap_or(now), &mut halts);
-                        if let (true, Some(key)) = (first, sent) {
-                            pending.insert(key, (seq, command, now));
+                        if acked_by.is_none() || discrete {
+                            acked_by = sent.or(acked_by);
                         }
-                        first = false;
+                    }
+                    if let Some(key) = acked_by {
+                        pending.insert(key, (seq, command, now));
                     }
                     // Forget what was never judged (a robot without our sidecar).
                     pending.retain(|_, p| now.saturating_sub(p.2) < 10_000_000);

@@ -259,8 +259,20 @@ fn unguarded_endpoints_off_this_machine_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("z.json5");
     std::fs::write(&file, r#"{ listen: { endpoints: ["tcp/0.0.0.0:7448"] } }"#).unwrap();
-    let e = ZenohOptions { config_file: Some(file), ..Default::default() }.config().unwrap_err().to_string();
+    let e = ZenohOptions { config_file: Some(file.clone()), ..Default::default() }.config().unwrap_err().to_string();
     assert!(e.contains("tcp/0.0.0.0:7448"), "{e}");
+    // …whatever their shape (a list per mode), and they stand: no fallback replaces them.
+    std::fs::write(&file, r#"{ connect: { endpoints: { peer: ["tcp/10.0.0.1:7447"] } } }"#).unwrap();
+    let opts = |insecure| ZenohOptions {
+        config_file: Some(file.clone()),
+        insecure,
+        fallback_connect: vec!["tcp/localhost:7447".into()],
+        ..Default::default()
+    };
+    let e = opts(false).config().unwrap_err().to_string();
+    assert!(e.contains("tcp/10.0.0.1:7447"), "{e}");
+    let c = opts(true).config().unwrap().get_json("connect/endpoints").unwrap();
+    assert!(c.contains("10.0.0.1") && !c.contains("localhost"), "{c}");
     let missing = ZenohOptions { config_file: Some("/no/such.json5".into()), ..Default::default() };
     assert!(missing.config().unwrap_err().to_string().contains("/no/such.json5"));
 }

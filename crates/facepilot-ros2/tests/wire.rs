@@ -62,6 +62,14 @@ fn bad_payloads_are_named_not_panics() {
     let cut = &encode(&Twist::planar(1.0, 1.0))[..30];
     let e = decode::<Twist>(cut).unwrap_err();
     assert!(e.to_string().contains("geometry_msgs/msg/Twist"), "{e}");
+    // Another type on the topic: a TwistStamped is not a Twist, though it holds one's bytes.
+    let stamped = encode(&TwistStamped::default());
+    let e = decode::<Twist>(&stamped).unwrap_err();
+    assert!(matches!(e, CdrError::Trailing { .. }), "{e}");
+    // End padding to 4 bytes is a writer's right.
+    let mut padded = encode(&StringMsg { data: "AB".into() });
+    padded.push(0);
+    assert_eq!(decode::<StringMsg>(&padded).unwrap().data, "AB");
     let mut huge = vec![0x00, 0x01, 0x00, 0x00];
     huge.extend_from_slice(&u32::MAX.to_le_bytes());
     assert!(decode::<StringMsg>(&huge).is_err());

@@ -106,12 +106,14 @@ impl Controller {
                 self.speed_level = self.speed_level % 3 + 1;
                 Effect::None
             }
-            Command::TurnLeft => {
-                self.target_yaw = wrap(self.target_yaw + self.turn_step);
-                Effect::None
-            }
-            Command::TurnRight => {
-                self.target_yaw = wrap(self.target_yaw - self.turn_step);
+            Command::TurnLeft | Command::TurnRight => {
+                if self.motion == Motion::Velocity && self.twist.1 != 0.0 {
+                    // The newest command wins over a turning twist: hold a heading from here.
+                    self.twist.1 = 0.0;
+                    self.target_yaw = current_yaw;
+                }
+                let step = if c == Command::TurnLeft { self.turn_step } else { -self.turn_step };
+                self.target_yaw = wrap(self.target_yaw + step);
                 Effect::None
             }
             Command::Arm => {
@@ -138,11 +140,13 @@ impl Controller {
     }
 
     /// Applies a velocity command (forward m/s, yaw rate rad/s), clamped to what the robot can
-    /// do. A zero twist brakes to a halt, the turn's momentum included (as a robot under
-    /// `cmd_vel` does), and is always obeyed; motion needs `ARM`, as for the discrete commands.
-    /// The state's `last_command` names the twist in our vocabulary (FWD/BWD by the forward
+    /// do; `settle_yaw` is the heading the body would come to rest at if its turning stopped
+    /// now (so a timed turn keeps its momentum, as a robot under `cmd_vel` does). A zero twist
+    /// halts like `STOP` and is always obeyed; motion needs `ARM`, as for the discrete
+    /// commands. Without a yaw rate the heading is held, so `LT`/`RT` still turn it. The
+    /// state's `last_command` names the twist in our vocabulary (FWD/BWD by the forward
     /// speed's sign, LT/RT for a turn on the spot, STOP for zero).
-    pub fn apply_twist(&mut self, linear: f32, angular: f32, current_yaw: f32) -> Result<(), String> {
+    pub fn apply_twist(&mut self, linear: f32, angular: f32, settle_yaw: f32) -> Result<(), String> {
         let (linear, angular) = (finite_or_zero(linear), finite_or_zero(angular));
         let zero = linear == 0.0 && angular == 0.0;
         if !zero && !self.armed {
@@ -154,8 +158,8 @@ impl Controller {
         }
         let top = SPEEDS_MPS[SPEEDS_MPS.len() - 1];
         self.twist = (linear.clamp(-top, top), angular.clamp(-MAX_YAW_RATE, MAX_YAW_RATE));
-        self.motion = Motion::Velocity;
-        self.target_yaw = current_yaw;
+        self.motion = if zero { Motion::Idle } else { Motion::Velocity };
+        self.target_yaw = wrap(settle_yaw);
         self.last_command = Some(match (linear, angular) {
             (l, _) if l > 0.0 => Command::Forward,
             (l, _) if l < 0.0 => Command::Backward,
@@ -166,9 +170,10 @@ impl Controller {
         Ok(())
     }
 
-    /// The yaw rate it wants under a velocity command, rad/s (`None`: it holds a heading).
+    /// The yaw rate it wants under a velocity command that turns, rad/s (`None`: it holds a
+    /// heading).
     pub fn target_rate(&self) -> Option<f32> {
-        (self.armed && self.motion == Motion::Velocity).then_some(self.twist.1)
+        (self.armed && self.motion == Motion::Velocity && self.twist.1 != 0.0).then_some(self.twist.1)
     }
 
     /// The forward speed it wants, m/s (negative backwards).

@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use crate::arena::Arena;
 use crate::course::LapTimer;
-use crate::robot::{Controller, Effect, wrap};
+use crate::robot::{Controller, Effect, Motion, wrap};
 
 /// Physics steps per second.
 pub const STEP_HZ: f64 = 120.0;
@@ -217,8 +217,20 @@ impl World {
     /// Applies a velocity command to robot `i` (forward m/s, yaw rate rad/s; a ROS 2 twist),
     /// or says why not. Feeds its watchdog like any command.
     pub fn drive(&mut self, i: usize, linear: f32, angular: f32) -> Result<(), String> {
+        let w = self.robots.get(i).map_or(0.0, |r| self.physics.bodies[r.body].angvel().z);
         let (r, yaw) = self.commanded(i)?;
-        r.ctl.apply_twist(linear, angular, yaw)
+        // Under rate control the turn rate decays at the damping rate: it still covers w / D.
+        let zero = linear == 0.0 && angular == 0.0;
+        let settle = match r.ctl.target_rate() {
+            Some(_) => yaw + w / D_YAW,
+            // A halt repeated (a teleop sends several): the first one's heading stands.
+            None if zero && r.ctl.motion == Motion::Idle && r.ctl.last_command == Some(Command::Stop) => {
+                r.ctl.target_yaw
+            }
+            None if zero => yaw, // a halt, like STOP: no turn goes on
+            None => r.ctl.target_yaw,
+        };
+        r.ctl.apply_twist(linear, angular, settle)
     }
 
     /// Robot `i`, its watchdog fed (a command came), and its heading now.

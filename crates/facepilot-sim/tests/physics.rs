@@ -179,10 +179,21 @@ fn a_velocity_command_drives_and_turns_by_rate_times_time() {
     w.drive(0, 0.0, 1.0).unwrap();
     assert_eq!(w.state(0, 0).last_command, Some(Command::TurnLeft));
     run_alive(&mut w, step as f64);
-    w.drive(0, 0.0, 0.0).unwrap();
+    // The halt, three times 50 ms apart as a teleop sends it: the turn's momentum is kept.
+    for _ in 0..3 {
+        w.drive(0, 0.0, 0.0).unwrap();
+        run_alive(&mut w, 0.05);
+    }
     run_alive(&mut w, 1.0);
     let yaw = w.state(0, 0).pose.yaw;
     assert!((yaw - step).abs() < 2f32.to_radians(), "turned {}° for 30°", yaw.to_degrees());
+    // A discrete LT after a twist still turns it (the twist holds its heading, not overrides it).
+    w.drive(0, 0.3, 0.0).unwrap();
+    w.execute(0, Command::TurnLeft).unwrap();
+    run_alive(&mut w, 1.5);
+    let yaw2 = w.state(0, 0).pose.yaw;
+    assert!((yaw2 - yaw - step).abs() < 2f32.to_radians(), "LT after a twist turned {}°", (yaw2 - yaw).to_degrees());
+    assert!((w.speed(0) - 0.3).abs() < 0.03, "{}", w.speed(0));
     // Forward at 0.5 m/s, clamped to the top speed beyond it, and a halt.
     w.drive(0, 0.5, 0.0).unwrap();
     run_alive(&mut w, 1.0);

@@ -257,8 +257,8 @@ fn open_link(a: &ControlArgs) -> Result<Box<dyn CommandLink>> {
     if a.ros2.ros2 {
         let namespace = facepilot_ros2::keys::namespace(&a.namespace).map_err(anyhow::Error::msg)?;
         anyhow::ensure!(
-            a.turn_rate.is_finite() && a.turn_rate > 0.0,
-            "--turn-rate {} is not a turn rate: give rad/s, more than 0",
+            (0.05..=3.0).contains(&a.turn_rate),
+            "--turn-rate {} is not a turn rate: give rad/s, from 0.05 to 3",
             a.turn_rate
         );
         let opts = facepilot_ros2::TeleopOptions {

@@ -52,23 +52,18 @@ impl ZenohArgs {
         }
     }
 
-    /// The session options, with `default_connect`/`default_listen` where none were given.
-    pub fn options(&self, default: (&str, &str), mode: facepilot_ros2::Mode) -> facepilot_ros2::ZenohOptions {
-        let (mut connect, mut listen) = (self.zenoh_connect.clone(), self.zenoh_listen.clone());
-        if connect.is_empty() && listen.is_empty() {
-            if !default.0.is_empty() {
-                connect.push(default.0.into());
-            }
-            if !default.1.is_empty() {
-                listen.push(default.1.into());
-            }
-        }
+    /// The session options; `fallback` (connect, listen) is used where neither the flags nor
+    /// the configuration file name endpoints.
+    pub fn options(&self, fallback: (&str, &str), mode: facepilot_ros2::Mode) -> facepilot_ros2::ZenohOptions {
+        let one = |e: &str| if e.is_empty() { vec![] } else { vec![e.to_string()] };
         facepilot_ros2::ZenohOptions {
             mode,
-            connect,
-            listen,
+            connect: self.zenoh_connect.clone(),
+            listen: self.zenoh_listen.clone(),
             config_file: self.zenoh_config.clone(),
             insecure: self.zenoh_insecure,
+            fallback_connect: one(fallback.0),
+            fallback_listen: one(fallback.1),
         }
     }
 }

@@ -83,7 +83,8 @@ impl Extras {
                 zenoh: {
                     let listens = !a.ros2.zenoh.zenoh_listen.is_empty() || a.ros2.zenoh.zenoh_connect.is_empty();
                     let mode = if listens { facepilot_ros2::Mode::Router } else { facepilot_ros2::Mode::Peer };
-                    a.ros2.zenoh.options(("", "tcp/127.0.0.1:7447"), mode)
+                    let fallback_listen = if a.ros2.zenoh.zenoh_connect.is_empty() { "tcp/127.0.0.1:7447" } else { "" };
+                    a.ros2.zenoh.options(("", fallback_listen), mode)
                 },
                 keys: a.ros2.zenoh.keys(),
                 namespaces,

@@ -14,11 +14,10 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, Sender, channel};
 
-use burn::prelude::*;
-use burn::tensor::TensorData;
 use facepilot_gestures::normalise_into;
 use facepilot_model::engine::FrameEngine;
-use facepilot_model::infer::{Readout, cpu, softmax_row, values};
+use facepilot_model::engine::head::ClipHead;
+use facepilot_model::infer::{Readout, softmax_row};
 use facepilot_model::{Gba, GbaConfig};
 
 /// A trained network run frame by frame.
@@ -33,27 +32,25 @@ pub struct StreamingRecognizer {
 /// One view's frame features and window classifier.
 struct View {
     engine: Arc<FrameEngine>,
-    net: Gba,
+    head: Arc<ClipHead>,
     ring: VecDeque<Vec<f32>>,
     size: usize,
     frames: usize,
     stride: usize,
     span: usize,
-    device: Device,
 }
 
 impl View {
-    fn new(engine: Arc<FrameEngine>, net: Gba, config: &GbaConfig) -> Self {
+    fn new(engine: Arc<FrameEngine>, head: Arc<ClipHead>, config: &GbaConfig) -> Self {
         let span = config.window_span();
         Self {
             engine,
-            net,
+            head,
             ring: VecDeque::with_capacity(span),
             size: config.image_size,
             frames: config.frames,
             stride: config.frame_stride,
             span,
-            device: cpu(),
         }
     }
 
@@ -71,8 +68,7 @@ impl View {
         for i in (0..self.span).step_by(self.stride) {
             window.extend_from_slice(&self.ring[i]);
         }
-        let x = Tensor::<3>::from_data(TensorData::new(window, [1, self.frames, p]), &self.device);
-        Some(values(self.net.classify(x)))
+        Some(self.head.classify(&window))
     }
 }
 
@@ -146,10 +142,10 @@ struct Extra {
 }
 
 impl Extra {
-    fn new(engine: Arc<FrameEngine>, net: &Gba, config: &GbaConfig, readout: &Readout) -> Self {
+    fn new(engine: Arc<FrameEngine>, head: Arc<ClipHead>, config: &GbaConfig, readout: &Readout) -> Self {
         let views = || Views {
             readout: readout.clone(),
-            rings: readout.views.iter().map(|_| View::new(engine.clone(), net.clone(), config)).collect(),
+            rings: readout.views.iter().map(|_| View::new(engine.clone(), head.clone(), config)).collect(),
             scratch: Vec::new(),
         };
         let (jobs, inbox) = channel::<Job>();
@@ -228,11 +224,11 @@ impl StreamingRecognizer {
     pub fn new(config: GbaConfig, net: &Gba) -> Self {
         let size = config.image_size;
         let engine = Arc::new(FrameEngine::new(net));
-        let folded = net.clone().fold();
+        let head = Arc::new(ClipHead::new(net));
         let readout = config.readout();
-        let extra = (!readout.views.is_empty()).then(|| Extra::new(engine.clone(), &folded, &config, &readout));
+        let extra = (!readout.views.is_empty()).then(|| Extra::new(engine.clone(), head.clone(), &config, &readout));
         let input = vec![0.0; 3 * size * size];
-        Self { view: View::new(engine, folded, &config), extra, readout, input, config }
+        Self { view: View::new(engine, head, &config), extra, readout, input, config }
     }
 
     /// The model's configuration.

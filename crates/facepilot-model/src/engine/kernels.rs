@@ -12,6 +12,9 @@ use super::pool::SpinPool;
 /// Below this many multiply-adds a kernel runs on one thread: splitting costs more than it saves.
 const PARALLEL_MACS: usize = 1 << 18;
 
+/// How many gemm multiply-adds a depthwise one is worth, for [`PARALLEL_MACS`].
+const DEPTHWISE_WEIGHT: usize = 8;
+
 /// A convolution with BatchNorm folded in: `weight` is `[cout, cin/groups · k · k]`.
 #[derive(Debug, Clone)]
 pub struct Conv {
@@ -46,14 +49,12 @@ impl Conv {
         let (ho, wo) = (self.out_size(h), self.out_size(w));
         debug_assert_eq!(x.len(), self.cin * h * w);
         debug_assert_eq!(out.len(), self.cout * ho * wo);
-        let per_out = if self.depthwise { self.k * self.k } else { self.cin * self.k * self.k };
-        let cols;
-        let src = if !self.depthwise && (self.k > 1 || self.stride > 1) {
-            cols = im2col(x, self.cin, h, w, self.k, self.stride);
-            &cols[..]
-        } else {
-            x
-        };
+        // A depthwise layer costs more per multiply-add than a gemm (its padded copy, short
+        // rows): weigh its MACs up so that mid-sized ones split too.
+        let per_out = if self.depthwise { DEPTHWISE_WEIGHT * self.k * self.k } else { self.cin * self.k * self.k };
+        let cols = (!self.depthwise && (self.k > 1 || self.stride > 1))
+            .then(|| im2col(x, self.cin, h, w, self.k, self.stride));
+        let src = cols.as_deref().unwrap_or(x);
         let plane = ho * wo;
         match pool {
             Some(pool) if self.cout * per_out * plane >= PARALLEL_MACS => {
@@ -70,6 +71,9 @@ impl Conv {
             }
             _ => self.run_channels(src, h, w, 0, self.cout, out),
         }
+        if let Some(cols) = cols {
+            super::buffers::give(cols);
+        }
     }
 
     /// Output channels `c0..c1` into `out`; `src` is `x`, or its im2col for dense k×k convs.
@@ -78,12 +82,13 @@ impl Conv {
         let bias = &self.bias[c0..c1];
         if self.depthwise {
             let kk = self.k * self.k;
-            let mut scratch = Vec::new();
+            let mut scratch = super::buffers::take(phases_len(self.k, self.stride, h, w));
             for (i, o) in out.chunks_exact_mut(ho * wo).enumerate() {
                 let ch = c0 + i;
                 let plane = &src[ch * h * w..(ch + 1) * h * w];
                 depthwise_plane(plane, h, w, &self.weight[ch * kk..(ch + 1) * kk], bias[i], self, o, &mut scratch);
             }
+            super::buffers::give(scratch);
         } else {
             let cin = self.cin * self.k * self.k;
             pointwise(src, ho * wo, cin, &self.weight[c0 * cin..c1 * cin], bias, self.relu, out);
@@ -128,29 +133,32 @@ pub fn pointwise(x: &[f32], n: usize, cin: usize, weight: &[f32], bias: &[f32], 
     }
 }
 
-/// `[cin·k·k, ho·wo]` patches of a padded (k/2) input, for dense k×k convs (the stem).
+/// `[cin·k·k, ho·wo]` patches of a padded (k/2) input, for dense k×k convs (the stem). Every
+/// value is written (input or padding zero), so the buffer comes unzeroed from the recycler.
 fn im2col(x: &[f32], cin: usize, h: usize, w: usize, k: usize, s: usize) -> Vec<f32> {
-    let p = (k / 2) as isize;
-    let ho = (h + 2 * (k / 2) - k) / s + 1;
-    let wo = (w + 2 * (k / 2) - k) / s + 1;
-    let mut cols = vec![0.0f32; cin * k * k * ho * wo];
+    let p = k / 2;
+    let ho = (h + 2 * p - k) / s + 1;
+    let wo = (w + 2 * p - k) / s + 1;
+    let mut cols = super::buffers::take(cin * k * k * ho * wo);
     for ci in 0..cin {
         let plane = &x[ci * h * w..(ci + 1) * h * w];
         for ky in 0..k {
             for kx in 0..k {
                 let row = ((ci * k + ky) * k + kx) * ho * wo;
-                for oy in 0..ho {
-                    let iy = (oy * s) as isize + ky as isize - p;
-                    if iy < 0 || iy >= h as isize {
+                // Output columns whose input column ox·s + kx − p lies inside the row.
+                let lo = p.saturating_sub(kx).div_ceil(s).min(wo);
+                let hi = ((w + p).saturating_sub(kx)).div_ceil(s).clamp(lo, wo);
+                for (oy, dst) in cols[row..row + ho * wo].chunks_exact_mut(wo).enumerate() {
+                    let Some(iy) = (oy * s + ky).checked_sub(p).filter(|&y| y < h) else {
+                        dst.fill(0.0);
                         continue;
-                    }
-                    let src = &plane[iy as usize * w..(iy as usize + 1) * w];
-                    let dst = &mut cols[row + oy * wo..row + (oy + 1) * wo];
-                    for (ox, d) in dst.iter_mut().enumerate() {
-                        let ix = (ox * s) as isize + kx as isize - p;
-                        if ix >= 0 && ix < w as isize {
-                            *d = src[ix as usize];
-                        }
+                    };
+                    let src = &plane[iy * w..(iy + 1) * w];
+                    dst[..lo].fill(0.0);
+                    dst[hi..].fill(0.0);
+                    let x0 = lo * s + kx - p;
+                    for (d, &v) in dst[lo..hi].iter_mut().zip(src[x0..].iter().step_by(s)) {
+                        *d = v;
                     }
                 }
             }
@@ -182,16 +190,16 @@ fn depthwise_plane(
 }
 
 macro_rules! specialised {
-    ($x:ident, $h:ident, $w:ident, $wt:ident, $bias:ident, $c:ident, $out:ident, $scratch:ident) => {
+    ($simd:literal, $x:ident, $h:ident, $w:ident, $wt:ident, $bias:ident, $c:ident, $out:ident, $scratch:ident) => {
         match ($c.k, $c.stride) {
-            (3, 1) => depthwise_plane_body(3, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (3, 2) => depthwise_plane_body(3, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (5, 1) => depthwise_plane_body(5, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (5, 2) => depthwise_plane_body(5, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (1, 1) => depthwise_plane_body(1, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (7, 1) => depthwise_plane_body(7, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (7, 2) => depthwise_plane_body(7, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (k, s) => depthwise_plane_body(k, s, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (3, 1) => depthwise_plane_body::<$simd>(3, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (3, 2) => depthwise_plane_body::<$simd>(3, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (5, 1) => depthwise_plane_body::<$simd>(5, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (5, 2) => depthwise_plane_body::<$simd>(5, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (1, 1) => depthwise_plane_body::<$simd>(1, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (7, 1) => depthwise_plane_body::<$simd>(7, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (7, 2) => depthwise_plane_body::<$simd>(7, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (k, s) => depthwise_plane_body::<$simd>(k, s, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
         }
     };
 }
@@ -209,7 +217,7 @@ fn depthwise_plane_avx2(
     out: &mut [f32],
     scratch: &mut Vec<f32>,
 ) {
-    specialised!(x, h, w, wt, bias, c, out, scratch)
+    specialised!(true, x, h, w, wt, bias, c, out, scratch)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -223,17 +231,19 @@ fn depthwise_plane_any(
     out: &mut [f32],
     scratch: &mut Vec<f32>,
 ) {
-    specialised!(x, h, w, wt, bias, c, out, scratch)
+    specialised!(false, x, h, w, wt, bias, c, out, scratch)
 }
 
 /// One channel. The input is laid out zero-padded and split into `stride × stride` phases
 /// (phase (qy, qx) holds padded pixels (qy + i·s, qx + j·s)), all `wq` wide. Output pixel
 /// (oy, ox) of tap (ky, kx) then reads phase (ky mod s, kx mod s) at (oy + ky/s, ox + kx/s),
-/// so each tap is one contiguous multiply-add over the whole plane computed `wq` wide; the
-/// columns past `wo` are scratch and dropped at the end. No bounds logic in the inner loop.
+/// so each tap reads a row contiguously. Eight outputs of a row at a time sum all k·k taps in
+/// a register and are stored once, ReLU applied (a tap at a time over the plane cost a load and
+/// a store per tap, and a copy out).
+/// `SIMD`: compiled inside an AVX2/FMA function.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn depthwise_plane_body(
+fn depthwise_plane_body<const SIMD: bool>(
     k: usize,
     s: usize,
     x: &[f32],
@@ -249,57 +259,340 @@ fn depthwise_plane_body(
     let (ho, wo) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
     let (hq, wq) = ((h + 2 * p).div_ceil(s), (w + 2 * p).div_ceil(s));
     let phase_len = (hq + 1) * wq; // one spare row: the last taps run a few columns over
-    let ext = ho * wq;
     // Every phase element is written once (input value or padding zero): no separate memset.
-    scratch.resize(s * s * phase_len + ext, 0.0);
-    let (phases, acc) = scratch.split_at_mut(s * s * phase_len);
+    scratch.resize(phases_len(k, s, h, w), 0.0);
+    let phases = &mut scratch[..];
+    match s {
+        1 => pad_plane(x, h, w, p, wq, phases),
+        2 => split_phases::<SIMD>(x, h, w, p, hq, wq, phase_len, phases),
+        _ => gather_phases(x, h, w, p, s, hq, wq, phase_len, phases),
+    }
+    let start = |t: usize| {
+        let (ky, kx) = (t / k, t % k);
+        ((ky % s) * s + kx % s) * phase_len + (ky / s) * wq + kx / s
+    };
+    let g = Grid { ho, wo, wq, relu: relu_after };
+    match k {
+        1 => depthwise_taps::<SIMD, 1>(&tap_starts(start), wt, bias, phases, g, out),
+        3 => depthwise_taps::<SIMD, 9>(&tap_starts(start), wt, bias, phases, g, out),
+        5 => depthwise_taps::<SIMD, 25>(&tap_starts(start), wt, bias, phases, g, out),
+        7 => depthwise_taps::<SIMD, 49>(&tap_starts(start), wt, bias, phases, g, out),
+        _ => {
+            for (oy, orow) in out.chunks_exact_mut(wo).enumerate() {
+                orow.fill(bias);
+                for (t, &wv) in wt.iter().enumerate().take(k * k) {
+                    axpy_body(orow, wv, &phases[start(t) + oy * wq..][..wo]);
+                }
+                if relu_after {
+                    relu(orow);
+                }
+            }
+        }
+    }
+}
+
+/// Values of a plane's phases: `s × s` phases of `(hq + 1) × wq` (one spare row: the last
+/// taps run a few columns over), then `WIDE` spare values (a row's last chunk of sixteen reads
+/// past it).
+fn phases_len(k: usize, s: usize, h: usize, w: usize) -> usize {
+    let p = k / 2;
+    let (hq, wq) = ((h + 2 * p).div_ceil(s), (w + 2 * p).div_ceil(s));
+    s * s * (hq + 1) * wq + WIDE
+}
+
+/// Stride 1: the plane zero-padded by `p` on every side, `wq = w + 2p` wide.
+#[inline(always)]
+fn pad_plane(x: &[f32], h: usize, w: usize, p: usize, wq: usize, phases: &mut [f32]) {
+    phases[..p * wq].fill(0.0);
+    for (dst, row) in phases[p * wq..].chunks_exact_mut(wq).zip(x.chunks_exact(w)).take(h) {
+        dst[..p].fill(0.0);
+        dst[p..p + w].copy_from_slice(row);
+        dst[p + w..].fill(0.0);
+    }
+    phases[(p + h) * wq..].fill(0.0);
+}
+
+/// Stride 2: each input row's even and odd columns go to the two column phases of its row
+/// phase (vectorised where the CPU has AVX2), padding zeros around them.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn split_phases<const SIMD: bool>(
+    x: &[f32],
+    h: usize,
+    w: usize,
+    p: usize,
+    hq: usize,
+    wq: usize,
+    phase_len: usize,
+    phases: &mut [f32],
+) {
+    // Padded column c + p lands in phase (c + p) % 2 at (c + p) / 2.
+    let (q_even, q_odd) = (p % 2, (p + 1) % 2);
+    let (j_even, j_odd) = (p / 2, p.div_ceil(2));
+    let (n_even, n_odd) = (w.div_ceil(2), w / 2);
+    for qy in 0..2 {
+        for i in 0..hq + 1 {
+            let input_row = (qy + 2 * i).checked_sub(p).filter(|&y| y < h);
+            let row_of = |qx: usize| (qy * 2 + qx) * phase_len + i * wq;
+            let (a, b) = (row_of(0), row_of(1));
+            let (first, second) = phases.split_at_mut(b);
+            let (r0, r1) = (&mut first[a..a + wq], &mut second[..wq]);
+            let Some(y) = input_row else {
+                r0.fill(0.0);
+                r1.fill(0.0);
+                continue;
+            };
+            let (even, odd) = if q_even == 0 { (r0, r1) } else { (r1, r0) };
+            even[..j_even].fill(0.0);
+            even[j_even + n_even..].fill(0.0);
+            odd[..j_odd].fill(0.0);
+            odd[j_odd + n_odd..].fill(0.0);
+            let row = &x[y * w..(y + 1) * w];
+            deinterleave::<SIMD>(row, &mut even[j_even..j_even + n_even], &mut odd[j_odd..j_odd + n_odd]);
+        }
+    }
+    debug_assert_eq!(q_odd, 1 - q_even);
+}
+
+/// `even[j] = row[2j]`, `odd[j] = row[2j + 1]`.
+#[inline(always)]
+fn deinterleave<const SIMD: bool>(row: &[f32], even: &mut [f32], odd: &mut [f32]) {
+    assert!(even.len() == row.len().div_ceil(2) && odd.len() == row.len() / 2, "deinterleave: shapes");
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if SIMD {
+        // SAFETY: `SIMD` only inside AVX2/FMA functions run on a CPU that has them; the
+        // lengths are checked above.
+        done = unsafe { deinterleave_avx2(row, even, odd) };
+    }
+    for j in done..even.len() {
+        even[j] = row[2 * j];
+    }
+    for j in done..odd.len() {
+        odd[j] = row[2 * j + 1];
+    }
+}
+
+/// Sixteen values at a time; returns how many pairs it wrote.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn deinterleave_avx2(row: &[f32], even: &mut [f32], odd: &mut [f32]) -> usize {
+    use std::arch::x86_64::*;
+    let mut j = 0;
+    while 2 * j + 16 <= row.len() {
+        // SAFETY: 16 values from 2j are in `row`; 8 from j in `even` and `odd` (odd.len() ≥
+        // row.len() / 2 ≥ j + 8).
+        unsafe {
+            let a = _mm256_loadu_ps(row.as_ptr().add(2 * j));
+            let b = _mm256_loadu_ps(row.as_ptr().add(2 * j + 8));
+            // [a0 a2 b0 b2 | a4 a6 b4 b6] → 64-bit lanes 0, 2, 1, 3 → [a0 a2 a4 a6 b0 b2 b4 b6].
+            let e = _mm256_shuffle_ps::<0b10_00_10_00>(a, b);
+            let o = _mm256_shuffle_ps::<0b11_01_11_01>(a, b);
+            let e = _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(e)));
+            let o = _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(o)));
+            _mm256_storeu_ps(even.as_mut_ptr().add(j), e);
+            _mm256_storeu_ps(odd.as_mut_ptr().add(j), o);
+        }
+        j += 8;
+    }
+    j
+}
+
+/// Any stride: phase (qy, qx) row i holds padded pixels (qy + i·s, qx + j·s).
+#[allow(clippy::too_many_arguments)]
+fn gather_phases(
+    x: &[f32],
+    h: usize,
+    w: usize,
+    p: usize,
+    s: usize,
+    hq: usize,
+    wq: usize,
+    phase_len: usize,
+    phases: &mut [f32],
+) {
     for qy in 0..s {
         for i in 0..hq + 1 {
-            let py = qy + i * s; // padded row
-            let input_row = py.checked_sub(p).filter(|&y| y < h);
+            let input_row = (qy + i * s).checked_sub(p).filter(|&y| y < h);
             for qx in 0..s {
                 let dst = &mut phases[(qy * s + qx) * phase_len + i * wq..][..wq];
-                let Some(y) = input_row else {
-                    dst.fill(0.0);
-                    continue;
-                };
+                dst.fill(0.0);
+                let Some(y) = input_row else { continue };
                 let row = &x[y * w..(y + 1) * w];
-                // Padded column qx + j·s is input column qx + j·s − p.
-                let j0 = p.saturating_sub(qx).div_ceil(s).min(wq);
-                dst[..j0].fill(0.0);
-                let x0 = qx + j0 * s - p;
-                let mut j = j0;
-                if x0 < w {
-                    if s == 1 {
-                        let n = (w - x0).min(wq - j0);
-                        dst[j0..j0 + n].copy_from_slice(&row[x0..x0 + n]);
-                        j += n;
-                    } else {
-                        for (d, &v) in dst[j0..].iter_mut().zip(row[x0..].iter().step_by(s)) {
-                            *d = v;
-                            j += 1;
-                        }
+                for (j, d) in dst.iter_mut().enumerate() {
+                    // Padded column qx + j·s is input column qx + j·s − p.
+                    if let Some(v) = (qx + j * s).checked_sub(p).and_then(|c| row.get(c)) {
+                        *d = *v;
                     }
                 }
-                dst[j..].fill(0.0);
             }
         }
     }
-    acc.fill(bias);
-    for ky in 0..k {
-        for kx in 0..k {
-            let start = ((ky % s) * s + kx % s) * phase_len + (ky / s) * wq + kx / s;
-            axpy_body(acc, wt[ky * k + kx], &phases[start..start + ext]);
-        }
+}
+
+/// Each tap's start in the phases, as an array the tap loop unrolls over.
+#[inline(always)]
+fn tap_starts<const T: usize>(start: impl Fn(usize) -> usize) -> [usize; T] {
+    let mut offs = [0usize; T];
+    for (t, o) in offs.iter_mut().enumerate() {
+        *o = start(t);
     }
-    for (orow, arow) in out.chunks_exact_mut(wo).zip(acc.chunks_exact(wq)) {
-        orow.copy_from_slice(&arow[..wo]);
-        if relu_after {
-            for v in orow.iter_mut() {
-                *v = v.max(0.0);
+    offs
+}
+
+/// Outputs summed in one register: eight `f32` in an AVX2 register.
+const LANES: usize = 8;
+
+/// Sixteen in an AVX-512 register: rows at least [`WIDE_FROM`] wide take those.
+const WIDE: usize = 16;
+const WIDE_FROM: usize = 12;
+
+/// The output grid of a depthwise plane: `ho × wo`, read from phases `wq` wide.
+#[derive(Clone, Copy)]
+struct Grid {
+    ho: usize,
+    wo: usize,
+    wq: usize,
+    relu: bool,
+}
+
+/// `out[oy, ox] = bias + Σ_t wt[t] · src[offs[t] + oy·wq + ox]` (then ReLU), eight outputs
+/// of a row at a time, each stored once.
+#[inline(always)]
+fn depthwise_taps<const SIMD: bool, const T: usize>(
+    offs: &[usize; T],
+    wt: &[f32],
+    bias: f32,
+    src: &[f32],
+    g: Grid,
+    out: &mut [f32],
+) {
+    // The last row's last chunk reads WIDE − 1 values past its end at most.
+    let span = (g.ho - 1) * g.wq + g.wo.next_multiple_of(WIDE);
+    assert!(
+        out.len() == g.ho * g.wo && wt.len() >= T && offs.iter().all(|&o| o + span <= src.len()),
+        "depthwise taps: shapes"
+    );
+    #[cfg(target_arch = "x86_64")]
+    if SIMD {
+        if g.wo >= WIDE_FROM && avx512() {
+            // SAFETY: the CPU has AVX-512F (checked); every load and store is in bounds.
+            unsafe { depthwise_taps_avx512(offs, wt, bias, src, g, out) };
+            return;
+        }
+        // SAFETY: `SIMD` is set only inside functions compiled for AVX2/FMA, called once the
+        // CPU was found to have them; every load and store is in bounds (the assert above).
+        unsafe { depthwise_taps_avx2(offs, wt, bias, src, g, out) };
+        return;
+    }
+    let mut w = [0.0f32; T];
+    w.copy_from_slice(&wt[..T]);
+    for (oy, orow) in out.chunks_exact_mut(g.wo).enumerate() {
+        for (ci, chunk) in orow.chunks_mut(LANES).enumerate() {
+            let base = oy * g.wq + ci * LANES;
+            let mut v = [bias; LANES];
+            for (&o, &wv) in offs.iter().zip(&w) {
+                let x = &src[o + base..][..LANES];
+                for l in 0..LANES {
+                    v[l] += wv * x[l];
+                }
+            }
+            for (d, &x) in chunk.iter_mut().zip(&v) {
+                *d = if g.relu { x.max(0.0) } else { x };
             }
         }
     }
+}
+
+/// The register-summed taps for one vector width: `$lanes` outputs of a row at a time, a masked
+/// store for the row's tail.
+macro_rules! depthwise_taps_simd {
+    ($name:ident, $feature:literal, $lanes:expr, $vec:ty, $set1:ident, $zero:ident, $load:ident,
+     $fma:ident, $max:ident, $store:ident, $mstore:ident, |$rem:ident| $mask:expr) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feature)]
+        #[inline]
+        unsafe fn $name<const T: usize>(
+            offs: &[usize; T],
+            wt: &[f32],
+            bias: f32,
+            src: &[f32],
+            g: Grid,
+            out: &mut [f32],
+        ) {
+            use std::arch::x86_64::*;
+            let mut w: [$vec; T] = [$zero(); T];
+            for (v, &x) in w.iter_mut().zip(wt) {
+                *v = $set1(x);
+            }
+            let (b, zero) = ($set1(bias), $zero());
+            let $rem = g.wo % $lanes;
+            let tail = $mask;
+            let (src, dst) = (src.as_ptr(), out.as_mut_ptr());
+            for oy in 0..g.ho {
+                let mut ox = 0;
+                while ox < g.wo {
+                    let base = oy * g.wq + ox;
+                    let mut v = b;
+                    for t in 0..T {
+                        // SAFETY: offs[t] + base + lanes <= src.len() (checked by the caller).
+                        v = $fma(w[t], unsafe { $load(src.add(offs[t] + base)) }, v);
+                    }
+                    if g.relu {
+                        v = $max(v, zero);
+                    }
+                    // SAFETY: a whole chunk lies inside the row; a partial one stores `rem` lanes.
+                    unsafe {
+                        let at = dst.add(oy * g.wo + ox);
+                        if ox + $lanes <= g.wo {
+                            $store(at, v);
+                        } else {
+                            $mstore(at, tail, v);
+                        }
+                    }
+                    ox += $lanes;
+                }
+            }
+        }
+    };
+}
+
+depthwise_taps_simd!(
+    depthwise_taps_avx2,
+    "avx2,fma",
+    LANES,
+    __m256,
+    _mm256_set1_ps,
+    _mm256_setzero_ps,
+    _mm256_loadu_ps,
+    _mm256_fmadd_ps,
+    _mm256_max_ps,
+    _mm256_storeu_ps,
+    _mm256_maskstore_ps,
+    // Lanes below `rem` set.
+    |rem| _mm256_cmpgt_epi32(_mm256_set1_epi32(rem as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7))
+);
+depthwise_taps_simd!(
+    depthwise_taps_avx512,
+    "avx512f",
+    WIDE,
+    __m512,
+    _mm512_set1_ps,
+    _mm512_setzero_ps,
+    _mm512_loadu_ps,
+    _mm512_fmadd_ps,
+    _mm512_max_ps,
+    _mm512_storeu_ps,
+    _mm512_mask_storeu_ps,
+    |rem| ((1u32 << rem) - 1) as __mmask16
+);
+
+/// Whether the CPU has AVX-512F (cached by the standard library).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn avx512() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
 }
 
 /// `y += a·x`, with AVX2/FMA where the CPU has them.
@@ -335,8 +628,38 @@ pub fn relu(x: &mut [f32]) {
 
 /// `y = W x + b` for one vector; `W` is `[out, in]`.
 pub fn matvec(w: &[f32], b: Option<&[f32]>, x: &[f32], out: usize) -> Vec<f32> {
+    let mut y = vec![0.0; out];
+    matvec_rows(w, b, x, 0, &mut y);
+    y
+}
+
+/// [`matvec`], its rows split over a pool when it is big enough: the squeeze-excite and
+/// projection weights are megabytes read once per frame, so two cores read them twice as fast.
+pub fn matvec_on(w: &[f32], b: Option<&[f32]>, x: &[f32], out: usize, pool: Option<&SpinPool>) -> Vec<f32> {
+    let mut y = vec![0.0; out];
+    match pool {
+        Some(pool) if out * x.len() >= PARALLEL_MACS / 4 => {
+            let per_block = out.div_ceil(pool.width());
+            let blocks: Vec<Mutex<&mut [f32]>> = y.chunks_mut(per_block).map(Mutex::new).collect();
+            pool.run(&|i| {
+                if let Some(block) = blocks.get(i) {
+                    let mut o = block.lock().unwrap_or_else(|e| e.into_inner());
+                    matvec_rows(w, b, x, i * per_block, &mut o);
+                }
+            });
+        }
+        _ => matvec_rows(w, b, x, 0, &mut y),
+    }
+    y
+}
+
+/// Rows `r0 .. r0 + y.len()` of `W x + b` into `y`.
+fn matvec_rows(w: &[f32], b: Option<&[f32]>, x: &[f32], r0: usize, y: &mut [f32]) {
     let n = x.len();
-    (0..out).map(|o| dot(&w[o * n..(o + 1) * n], x) + b.map_or(0.0, |b| b[o])).collect()
+    for (i, v) in y.iter_mut().enumerate() {
+        let o = r0 + i;
+        *v = dot(&w[o * n..(o + 1) * n], x) + b.map_or(0.0, |b| b[o]);
+    }
 }
 
 /// Dot product with AVX2/FMA where the CPU has them.

@@ -1,9 +1,16 @@
-//! The inference engine: the folded GBA per-frame path (`frame_features`) on plain `f32`
-//! buffers, with no per-op dispatch. burn's Flex backend spends most of a frame in its
-//! depthwise kernel and in per-op overhead (see the README's benchmark section); this runs the
-//! same arithmetic with BatchNorm folded, concatenations written in place, and frames of a
-//! batch spread over the threads. Training and `classify` stay on burn.
+//! The inference engine: the folded GBA network on plain `f32` buffers, with no per-op
+//! dispatch. burn's Flex backend spends most of a frame in its depthwise kernel and in per-op
+//! overhead; this runs the same arithmetic with BatchNorm folded, concatenations written in
+//! place, and frames of a batch spread over the threads. Training stays on burn. Speed beside
+//! ONNX Runtime, and the per-operation profile: `docs/engine.md`.
+//!
+//! Files, in a frame's order: this one (the blocks, `frame_features`), [`kernels`] (the
+//! convolutions and matrix-vector products), `buffers` (layer buffers recycled per thread),
+//! [`pool`] (spinning helpers that split one frame's layers), [`head`] (`classify`: the BiLSTM,
+//! temporal attention and classifier).
 
+mod buffers;
+pub mod head;
 pub mod kernels;
 pub mod pool;
 
@@ -15,7 +22,8 @@ use crate::conv_bn::ConvBn;
 use crate::gba::Gba;
 use crate::ghost::{GhostBottleneck, GhostModule};
 use crate::infer::values;
-use kernels::{Conv, channel_means, matvec};
+use head::ClipHead;
+use kernels::{Conv, channel_means, matvec_on};
 use pool::SpinPool;
 use std::sync::Arc;
 
@@ -55,7 +63,7 @@ impl Ghost {
     fn run(&self, x: &[f32], h: usize, w: usize, pool: Option<&SpinPool>) -> Vec<f32> {
         let n = h * w;
         let init = self.primary.cout;
-        let mut out = vec![0.0f32; 2 * init * n];
+        let mut out = buffers::take(2 * init * n);
         let (first, second) = out.split_at_mut(init * n);
         self.primary.run(x, h, w, first, pool);
         self.cheap.run(first, h, w, second, pool);
@@ -76,12 +84,16 @@ struct Se {
 
 impl Se {
     /// Scales each channel by `relu6(expand(relu(reduce(mean))) + 3) / 6`, in place.
-    fn run(&self, x: &mut [f32], n: usize) {
+    fn run(&self, x: &mut [f32], n: usize, pool: Option<&SpinPool>) {
         let pooled = channel_means(x, n);
-        let mut r = matvec(&self.reduce_w, Some(&self.reduce_b), &pooled, self.rd);
+        let mut r = matvec_on(&self.reduce_w, Some(&self.reduce_b), &pooled, self.rd, pool);
         kernels::relu(&mut r);
-        let e = matvec(&self.expand_w, Some(&self.expand_b), &r, self.chs);
-        for (plane, v) in x.chunks_exact_mut(n).zip(e) {
+        let e = matvec_on(&self.expand_w, Some(&self.expand_b), &r, self.chs, pool);
+        Self::scale(x, n, &e);
+    }
+
+    fn scale(x: &mut [f32], n: usize, e: &[f32]) {
+        for (plane, &v) in x.chunks_exact_mut(n).zip(e) {
             let g = (v + 3.0).clamp(0.0, 6.0) / 6.0;
             plane.iter_mut().for_each(|p| *p *= g);
         }
@@ -119,30 +131,55 @@ impl Block {
     }
 
     fn run(&self, x: &[f32], h: usize, w: usize, pool: Option<&SpinPool>) -> (Vec<f32>, usize, usize) {
+        let (mut y, hh, ww) = self.front(x, h, w, pool);
+        if let Some(se) = &self.se {
+            se.run(&mut y, hh * ww, pool);
+        }
+        (self.back(x, y, h, w, hh, ww, pool), hh, ww)
+    }
+
+    /// `ghost1`, then the strided depthwise convolution if any: `(y, hh, ww)`.
+    fn front(&self, x: &[f32], h: usize, w: usize, pool: Option<&SpinPool>) -> (Vec<f32>, usize, usize) {
         let mut y = self.ghost1.run(x, h, w, pool);
         let (mut hh, mut ww) = (h, w);
         if let Some(dw) = &self.conv_dw {
             let (ho, wo) = (dw.out_size(h), dw.out_size(w));
-            let mut z = vec![0.0f32; dw.cout * ho * wo];
+            let mut z = buffers::take(dw.cout * ho * wo);
             dw.run(&y, h, w, &mut z, pool);
-            (y, hh, ww) = (z, ho, wo);
+            buffers::give(std::mem::replace(&mut y, z));
+            (hh, ww) = (ho, wo);
         }
-        if let Some(se) = &self.se {
-            se.run(&mut y, hh * ww);
-        }
+        (y, hh, ww)
+    }
+
+    /// `ghost2(y)` plus the shortcut of `x`.
+    #[allow(clippy::too_many_arguments)]
+    fn back(
+        &self,
+        x: &[f32],
+        y: Vec<f32>,
+        h: usize,
+        w: usize,
+        hh: usize,
+        ww: usize,
+        pool: Option<&SpinPool>,
+    ) -> Vec<f32> {
         let mut out = self.ghost2.run(&y, hh, ww, pool);
+        buffers::give(y);
         match &self.shortcut {
             None => out.iter_mut().zip(x).for_each(|(o, r)| *o += r),
             Some((dw, pw)) => {
                 let (ho, wo) = (dw.out_size(h), dw.out_size(w));
-                let mut t = vec![0.0f32; dw.cout * ho * wo];
+                let mut t = buffers::take(dw.cout * ho * wo);
                 dw.run(x, h, w, &mut t, pool);
-                let mut r = vec![0.0f32; pw.cout * ho * wo];
+                let mut r = buffers::take(pw.cout * ho * wo);
                 pw.run(&t, ho, wo, &mut r, pool);
                 out.iter_mut().zip(&r).for_each(|(o, r)| *o += r);
+                buffers::give(t);
+                buffers::give(r);
             }
         }
-        (out, hh, ww)
+        out
     }
 }
 
@@ -200,14 +237,17 @@ impl FrameEngine {
 
     fn feature_map_with(&self, frame: &[f32], s: usize, pool: Option<&SpinPool>) -> (Vec<f32>, usize, usize) {
         let (h, w) = (self.stem.out_size(s), self.stem.out_size(s));
-        let mut x = vec![0.0f32; self.stem.cout * h * w];
+        let mut x = buffers::take(self.stem.cout * h * w);
         self.stem.run(frame, s, s, &mut x, pool);
         let (mut hh, mut ww) = (h, w);
         for b in &self.blocks {
-            (x, hh, ww) = b.run(&x, hh, ww, pool);
+            let y;
+            (y, hh, ww) = b.run(&x, hh, ww, pool);
+            buffers::give(std::mem::replace(&mut x, y));
         }
         let mut f = vec![0.0f32; self.head.cout * hh * ww];
         self.head.run(&x, hh, ww, &mut f, pool);
+        buffers::give(x);
         (f, hh, ww)
     }
 
@@ -218,16 +258,19 @@ impl FrameEngine {
 
     fn frame_with(&self, frame: &[f32], s: usize, pool: Option<&SpinPool>) -> Vec<f32> {
         let (f, h, w) = self.feature_map_with(frame, s, pool);
-        let n = h * w;
+        let pooled = self.attend(&f, h * w);
+        matvec_on(&self.proj_w, Some(&self.proj_b), &pooled, self.proj_dim, pool)
+    }
+
+    /// Spatial attention over a feature map of `n` pixels per channel: the pooled `[C]`.
+    fn attend(&self, f: &[f32], n: usize) -> Vec<f32> {
         // Spatial attention a = sigmoid(w·f + b) per pixel, then mean over pixels of f·a.
         let mut a = vec![self.spatial_b; n];
         for (plane, &wc) in f.chunks_exact(n).zip(&self.spatial_w) {
             a.iter_mut().zip(plane).for_each(|(acc, v)| *acc += wc * v);
         }
         a.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-*v).exp()));
-        let pooled: Vec<f32> =
-            f.chunks_exact(n).map(|plane| plane.iter().zip(&a).map(|(v, w)| v * w).sum::<f32>() / n as f32).collect();
-        matvec(&self.proj_w, Some(&self.proj_b), &pooled, self.proj_dim)
+        f.chunks_exact(n).map(|plane| plane.iter().zip(&a).map(|(v, w)| v * w).sum::<f32>() / n as f32).collect()
     }
 
     /// Features of `n` frames `[n, 3, s, s]` → `[n · proj_dim]`; frames run in parallel,
@@ -249,19 +292,19 @@ impl FrameEngine {
     }
 }
 
-/// A network ready for fast inference: the engine for frames, burn for `classify`.
+/// A network ready for fast inference: the engine for frames and for the clip head.
 #[derive(Debug, Clone)]
 pub struct FastGba {
     /// Per-frame path.
     pub engine: FrameEngine,
-    /// The network (folded); its `classify` runs the clip head.
-    pub net: Gba,
+    /// `classify`: the BiLSTM, temporal attention and classifier.
+    pub head: ClipHead,
 }
 
 impl FastGba {
     /// Prepares `net` for inference.
     pub fn new(net: &Gba) -> Self {
-        Self { engine: FrameEngine::new(net), net: net.clone().fold() }
+        Self { engine: FrameEngine::new(net), head: ClipHead::new(net) }
     }
 
     /// Lets a single frame use `threads` threads.
@@ -272,8 +315,17 @@ impl FastGba {
 
     /// Logits of clips `[B, T, 3, S, S]`.
     pub fn forward(&self, clip: Tensor<5>) -> Tensor<2> {
-        let [b, t, c, h, w] = clip.dims();
-        let feats = self.engine.frame_features(clip.reshape([b * t, c, h, w]));
-        self.net.classify(feats.reshape([b, t, self.engine.feature_dim()]))
+        let [b, t, _, s, _] = clip.dims();
+        let device = clip.device();
+        let feats = self.engine.frames(&values(clip), b * t, s);
+        let logits = self.classify(&feats, b);
+        let k = logits.len() / b.max(1);
+        Tensor::from_data(TensorData::new(logits, [b, k]), &device)
+    }
+
+    /// Logits `[B · K]` of `b` windows of frame features `[B, T, P]`.
+    pub fn classify(&self, features: &[f32], b: usize) -> Vec<f32> {
+        let per = features.len() / b.max(1);
+        features.chunks_exact(per.max(1)).take(b).flat_map(|w| self.head.classify(w)).collect()
     }
 }

@@ -86,19 +86,34 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
             "core_share_at_30fps": (sum + background_us as f64 / 1e3) / n as f64 * 30.0 / 1e3,
         }));
     }
-    // classify alone (the per-frame clip head), to weigh classifying every frame.
-    let feats = Tensor::<3>::zeros([1, config.frames, config.proj_dim], &cpu());
-    let folded = net.clone().fold();
-    let mut cl = Vec::new();
-    for _ in 0..200 {
-        let t = Instant::now();
-        let _ = facepilot_model::infer::values(folded.classify(feats.clone()));
-        cl.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-    let cl = sorted(cl);
-    let classify = json!({"p50": percentile(&cl, 0.5), "p99": percentile(&cl, 0.99)});
+    // classify alone (the per-frame clip head, on the engine as the recognizer runs it, and on
+    // burn), to weigh classifying every frame.
+    let head = facepilot_model::engine::head::ClipHead::new(&net);
+    let window = vec![0.1f32; config.frames * config.proj_dim];
+    let feats = Tensor::<3>::from_data(
+        burn::tensor::TensorData::new(window.clone(), [1, config.frames, config.proj_dim]),
+        &cpu(),
+    );
+    let timed = |f: &dyn Fn()| {
+        let ms = sorted(
+            (0..200)
+                .map(|_| {
+                    let t = Instant::now();
+                    f();
+                    t.elapsed().as_secs_f64() * 1e3
+                })
+                .collect(),
+        );
+        json!({"p50": percentile(&ms, 0.5), "p99": percentile(&ms, 0.99)})
+    };
+    let classify = timed(&|| {
+        std::hint::black_box(head.classify(&window));
+    });
+    let burn_classify = timed(&|| {
+        let _ = facepilot_model::infer::values(net.classify(feats.clone()));
+    });
     if common.json {
-        println!("{}", json!({"cases": rows, "classify_ms": classify}));
+        println!("{}", json!({"cases": rows, "classify_ms": classify, "burn_classify_ms": burn_classify}));
         return Ok(());
     }
     println!(
@@ -118,10 +133,11 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
         );
     }
     println!(
-        "  classify alone (BiLSTM + attention + head on T={}): p50 {:.3} ms, p99 {:.3} ms",
+        "  classify alone (BiLSTM + attention + head on T={}): p50 {:.3} ms, p99 {:.3} ms (on burn: p50 {:.3} ms)",
         config.frames,
         classify["p50"].as_f64().unwrap_or(0.0),
-        classify["p99"].as_f64().unwrap_or(0.0)
+        classify["p99"].as_f64().unwrap_or(0.0),
+        burn_classify["p50"].as_f64().unwrap_or(0.0)
     );
     Ok(())
 }

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_faults;
 pub mod bench_live;
+pub mod bench_model;
 pub mod control;
 pub mod convert_replay;
 pub mod demo;

@@ -113,7 +113,8 @@ impl ZenohOptions {
         c.insert_json5("mode", &format!("{mode:?}")).map_err(bad)?;
         // As rmw_zenoh: no multicast scouting; peers meet through the endpoints given.
         c.insert_json5("scouting/multicast/enabled", "false").map_err(bad)?;
-        let list = |v: &[String]| serde_json_list(v);
+        // JSON for zenoh's `insert_json5`.
+        let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
         // A configuration file's own endpoints stand (we add ours only where it names none),
         // and are checked like ours.
         let from_file = |c: &zenoh::Config, key: &str| -> Result<Option<Vec<String>>, Ros2Error> {
@@ -177,11 +178,6 @@ impl ZenohOptions {
         let c = self.config()?;
         zenoh::open(c).wait().map_err(zenoh_err("opening the session"))
     }
-}
-
-fn serde_json_list(v: &[String]) -> String {
-    let quoted: Vec<String> = v.iter().map(|s| format!("{s:?}")).collect();
-    format!("[{}]", quoted.join(","))
 }
 
 /// Entity numbers within a process, as rmw_zenoh counts them per context.

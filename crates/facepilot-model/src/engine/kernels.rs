@@ -327,7 +327,7 @@ fn split_phases<const SIMD: bool>(
     phases: &mut [f32],
 ) {
     // Padded column c + p lands in phase (c + p) % 2 at (c + p) / 2.
-    let (q_even, q_odd) = (p % 2, (p + 1) % 2);
+    let q_even = p % 2;
     let (j_even, j_odd) = (p / 2, p.div_ceil(2));
     let (n_even, n_odd) = (w.div_ceil(2), w / 2);
     for qy in 0..2 {
@@ -351,7 +351,6 @@ fn split_phases<const SIMD: bool>(
             deinterleave::<SIMD>(row, &mut even[j_even..j_even + n_even], &mut odd[j_odd..j_odd + n_odd]);
         }
     }
-    debug_assert_eq!(q_odd, 1 - q_even);
 }
 
 /// `even[j] = row[2j]`, `odd[j] = row[2j + 1]`.

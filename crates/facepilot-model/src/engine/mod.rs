@@ -89,11 +89,7 @@ impl Se {
         let mut r = matvec_on(&self.reduce_w, Some(&self.reduce_b), &pooled, self.rd, pool);
         kernels::relu(&mut r);
         let e = matvec_on(&self.expand_w, Some(&self.expand_b), &r, self.chs, pool);
-        Self::scale(x, n, &e);
-    }
-
-    fn scale(x: &mut [f32], n: usize, e: &[f32]) {
-        for (plane, &v) in x.chunks_exact_mut(n).zip(e) {
+        for (plane, v) in x.chunks_exact_mut(n).zip(e) {
             let g = (v + 3.0).clamp(0.0, 6.0) / 6.0;
             plane.iter_mut().for_each(|p| *p *= g);
         }
@@ -131,15 +127,6 @@ impl Block {
     }
 
     fn run(&self, x: &[f32], h: usize, w: usize, pool: Option<&SpinPool>) -> (Vec<f32>, usize, usize) {
-        let (mut y, hh, ww) = self.front(x, h, w, pool);
-        if let Some(se) = &self.se {
-            se.run(&mut y, hh * ww, pool);
-        }
-        (self.back(x, y, h, w, hh, ww, pool), hh, ww)
-    }
-
-    /// `ghost1`, then the strided depthwise convolution if any: `(y, hh, ww)`.
-    fn front(&self, x: &[f32], h: usize, w: usize, pool: Option<&SpinPool>) -> (Vec<f32>, usize, usize) {
         let mut y = self.ghost1.run(x, h, w, pool);
         let (mut hh, mut ww) = (h, w);
         if let Some(dw) = &self.conv_dw {
@@ -149,21 +136,9 @@ impl Block {
             buffers::give(std::mem::replace(&mut y, z));
             (hh, ww) = (ho, wo);
         }
-        (y, hh, ww)
-    }
-
-    /// `ghost2(y)` plus the shortcut of `x`.
-    #[allow(clippy::too_many_arguments)]
-    fn back(
-        &self,
-        x: &[f32],
-        y: Vec<f32>,
-        h: usize,
-        w: usize,
-        hh: usize,
-        ww: usize,
-        pool: Option<&SpinPool>,
-    ) -> Vec<f32> {
+        if let Some(se) = &self.se {
+            se.run(&mut y, hh * ww, pool);
+        }
         let mut out = self.ghost2.run(&y, hh, ww, pool);
         buffers::give(y);
         match &self.shortcut {
@@ -179,7 +154,7 @@ impl Block {
                 buffers::give(r);
             }
         }
-        out
+        (out, hh, ww)
     }
 }
 
@@ -258,19 +233,16 @@ impl FrameEngine {
 
     fn frame_with(&self, frame: &[f32], s: usize, pool: Option<&SpinPool>) -> Vec<f32> {
         let (f, h, w) = self.feature_map_with(frame, s, pool);
-        let pooled = self.attend(&f, h * w);
-        matvec_on(&self.proj_w, Some(&self.proj_b), &pooled, self.proj_dim, pool)
-    }
-
-    /// Spatial attention over a feature map of `n` pixels per channel: the pooled `[C]`.
-    fn attend(&self, f: &[f32], n: usize) -> Vec<f32> {
+        let n = h * w;
         // Spatial attention a = sigmoid(w·f + b) per pixel, then mean over pixels of f·a.
         let mut a = vec![self.spatial_b; n];
         for (plane, &wc) in f.chunks_exact(n).zip(&self.spatial_w) {
             a.iter_mut().zip(plane).for_each(|(acc, v)| *acc += wc * v);
         }
         a.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-*v).exp()));
-        f.chunks_exact(n).map(|plane| plane.iter().zip(&a).map(|(v, w)| v * w).sum::<f32>() / n as f32).collect()
+        let pooled: Vec<f32> =
+            f.chunks_exact(n).map(|plane| plane.iter().zip(&a).map(|(v, w)| v * w).sum::<f32>() / n as f32).collect();
+        matvec_on(&self.proj_w, Some(&self.proj_b), &pooled, self.proj_dim, pool)
     }
 
     /// Features of `n` frames `[n, 3, s, s]` → `[n · proj_dim]`; frames run in parallel,

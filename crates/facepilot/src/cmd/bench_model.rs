@@ -246,20 +246,19 @@ pub fn run(m: ModelBench, common: &Common) -> Result<()> {
         }));
     }
 
+    // The anchors named by the cases, each timed once a round.
+    let anchors: std::collections::BTreeSet<String> = cases.iter().filter_map(|c| c.anchor.clone()).collect();
     let mut ort = match m.ort.as_str() {
         "none" => None,
         script => {
             say("loading ONNX Runtime (anchors) …");
-            let files: std::collections::BTreeSet<PathBuf> = cases
+            let files: Vec<PathBuf> = anchors
                 .iter()
-                .filter_map(|c| c.anchor.as_ref())
                 .filter_map(|name| m.anchors.iter().map(|d| d.join(format!("{name}.onnx"))).find(|p| p.is_file()))
                 .collect();
-            let files: Vec<PathBuf> = files.into_iter().collect();
             Some(Ort::start(Path::new(script), &files, common.threads, m.warmup))
         }
     };
-    let anchors: std::collections::BTreeSet<String> = cases.iter().filter_map(|c| c.anchor.clone()).collect();
     for c in &mut cases {
         for _ in 0..m.warmup {
             (c.run)();

@@ -11,7 +11,7 @@ use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
 use facepilot_train::eval::Evaluation;
 use facepilot_train::{Clip, ClipSet, Init, Progress, RunData, Sampling, TrainOptions, predict_windows, train_run};
-use facepilot_vision::labels::Labels;
+use facepilot_vision::labels::{Labels, Span};
 use facepilot_vision::stream::StreamingRecognizer;
 use serde::Serialize;
 
@@ -304,6 +304,28 @@ pub const BELOW_WEAKEST: f32 = 0.1;
 /// … and never below this.
 pub const LOWEST_THRESHOLD: f32 = 0.4;
 
+/// A resting span's frames this close to a gesture span beside it are left out of the rest's
+/// peaks: labels set by eye are off by up to 0.2 s (`../shared/realface/README.md`), and a face
+/// starts a gesture a little before its label and ends it after, so the edges of a rest would
+/// raise the gesture's threshold above what the gesture itself reaches.
+pub const REST_GUARD_S: f64 = 0.3;
+
+/// The frames `a..b` of span `i` that count as the user's rest: the whole span, less
+/// [`REST_GUARD_S`] at an edge that touches a gesture span.
+fn rest_frames(spans: &[Span], i: usize, fps: f64) -> (usize, usize) {
+    let frame = |t: f64| (t * fps).round() as usize;
+    let s = &spans[i];
+    let gesture = |j: Option<usize>| {
+        j.and_then(|j| spans.get(j)).and_then(|n| crate::cut::taught(&n.label)).is_some_and(|c| c != "neutral")
+    };
+    let touches = |j: usize| (spans[j].end_s - s.start_s).abs() < 1e-6 || (spans[j].start_s - s.end_s).abs() < 1e-6;
+    let before = gesture(i.checked_sub(1)) && touches(i - 1);
+    let after = gesture(Some(i + 1)) && touches(i + 1);
+    let a = frame(s.start_s + if before { REST_GUARD_S } else { 0.0 });
+    let b = frame(s.end_s - if after { REST_GUARD_S } else { 0.0 });
+    (a, b.max(a))
+}
+
 /// Each class's highest probability over `crops[a..b]` as the event stage's vote sees it: the
 /// most that `votes` of any `window` consecutive frames all reach (the profile's 3 of 5), so a
 /// lone frame's spike, which fires nothing live, sets no threshold. Streamed as live (the window
@@ -342,7 +364,8 @@ fn span_peaks(
 }
 
 /// `base`'s bindings and events with the thresholds set from the user's own session as the new
-/// model reads it: a gesture their rest (every neutral and `other` span) already scores gets a
+/// model reads it: a gesture their rest (every neutral and `other` span, less
+/// [`REST_GUARD_S`] beside a gesture) already scores gets a
 /// threshold above that, as `--calibrate` does ([`facepilot_vision::calibrate`]); a gesture
 /// whose weakest repetition barely reaches its threshold gets a lower one, kept
 /// [`REST_CLEARANCE`] above the rest. Also what changed, in words.
@@ -368,10 +391,10 @@ fn calibrated_profile(
     let vote = (base.events.votes, base.events.window);
     let mut rest = vec![0.0f32; k];
     let mut weakest: Vec<Option<f32>> = vec![None; k];
-    for s in &labels.spans {
+    for (i, s) in labels.spans.iter().enumerate() {
         let (a, b) = frames(s);
         match crate::cut::taught(&s.label) {
-            Some("neutral") => span_peaks(&mut rec, crops, (a, b), k, vote)
+            Some("neutral") => span_peaks(&mut rec, crops, rest_frames(&labels.spans, i, fps), k, vote)
                 .iter()
                 .zip(rest.iter_mut())
                 .for_each(|(p, r)| *r = r.max(*p)),
@@ -413,4 +436,21 @@ fn calibrated_profile(
         }
     }
     (profile, changes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rest_loses_its_edges_only_where_a_gesture_touches_them() {
+        let classes: Vec<String> = ["neutral", "smile"].map(String::from).to_vec();
+        let text = "0 2 neutral\n2 4 smile\n4 6 neutral\n6 8 other\n8.5 9 smile\n9.5 11 neutral\n";
+        let labels = Labels::parse(text, &classes, "test").expect("labels");
+        let rest = |i| rest_frames(&labels.spans, i, 30.0);
+        assert_eq!(rest(0), (0, 51), "the end that the smile starts at");
+        assert_eq!(rest(2), (129, 180), "the start after the smile; `other` after it is rest too");
+        assert_eq!(rest(3), (180, 240), "rest beside rest, and a gap before the next smile: whole");
+        assert_eq!(rest(5), (285, 330), "half a second after a gesture: whole");
+    }
 }

@@ -8,11 +8,12 @@
 #
 # Default: the shipped model, --calibrate 0 (a still shows no resting face to calibrate on),
 # ../shared beside the clone (or $FACEPILOT_SHARED). The videos are made with ffmpeg into a
-# temporary folder (--keep DIR keeps them, with their labels and traces). FACEPILOT_BIN picks the binary. Expected readings:
-# posed_happy and man_smiling `smile`, posed_surprise `mouth_open` (or `raise_eyebrows`: both
-# are there), posed_angry and posed_disgust no gesture (`other`: drawn brows and pressed lips,
-# a wrinkled nose), every rolled copy `head_tilt` once rolled. A frozen face has no onset, so a
-# gesture it shows from the first frame fires once its probability clears the threshold.
+# temporary folder (--keep DIR keeps them, with their labels and traces); FACEPILOT_BIN picks
+# the binary. Expected readings: posed_happy and man_smiling `smile`, posed_surprise
+# `mouth_open` (or `raise_eyebrows`: both are there), posed_angry and posed_disgust no gesture
+# (`other`: drawn brows and pressed lips, a wrinkled nose), every rolled copy `head_tilt` once
+# rolled. A frozen face has no onset, so a gesture it shows from the first frame fires once its
+# probability clears the threshold.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 model=models/default calibrate=0 shared="${FACEPILOT_SHARED:-../shared}" keep=""
@@ -22,7 +23,7 @@ while [ $# -gt 0 ]; do
         --calibrate) calibrate="$2"; shift 2 ;;
         --shared) shared="$2"; shift 2 ;;
         --keep) keep="$2"; shift 2 ;;
-        -h|--help) sed -n 2,15p "$0"; exit 0 ;;
+        -h|--help) sed -n 2,16p "$0"; exit 0 ;;
         *) echo "realface_stills.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
     esac
 done
@@ -32,7 +33,8 @@ bin="${FACEPILOT_BIN:-${CARGO_TARGET_DIR:-target}/release/facepilot}"
 [ -x "$bin" ] || cargo build --release --quiet
 if [ -n "$keep" ]; then dir="$keep"; mkdir -p "$dir"; else dir=$(mktemp -d); trap 'rm -rf "$dir"' EXIT; fi
 declare -A expect=([posed_happy]=smile [man_smiling]=smile [posed_surprise]=mouth_open [posed_angry]=other [posed_disgust]=other)
-for still in posed_happy man_smiling posed_surprise posed_angry posed_disgust; do
+stills=(posed_happy man_smiling posed_surprise posed_angry posed_disgust)
+for still in "${stills[@]}"; do
     img="$shared/realface/$still.jpg"
     ffmpeg -loglevel error -y -loop 1 -i "$img" -t 3 -r 30 -vf "scale=640:-2,format=yuv420p" -c:v libx264 -crf 20 "$dir/$still.mp4"
     ffmpeg -loglevel error -y -loop 1 -i "$img" -t 3.5 -r 30 \
@@ -44,11 +46,11 @@ for still in posed_happy man_smiling posed_surprise posed_angry posed_disgust; d
             --trace "$dir/$v.csv" --json >"$dir/$v.json" 2>"$dir/$v.log" || { cat "$dir/$v.log" >&2; exit 1; }
     done
 done
-python3 - "$dir" <<'EOF'
+python3 - "$dir" "${stills[@]}" <<'EOF'
 import json, sys
 d = sys.argv[1]
 rows = []
-for still in ["posed_happy", "man_smiling", "posed_surprise", "posed_angry", "posed_disgust"]:
+for still in sys.argv[2:]:
     for v in [still, still + "_roll"]:
         r = json.load(open(f"{d}/{v}.json"))
         spans = []

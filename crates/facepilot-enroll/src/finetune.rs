@@ -392,7 +392,6 @@ fn calibrated_profile(
     let mut rest = vec![0.0f32; k];
     let mut weakest: Vec<Option<f32>> = vec![None; k];
     for (i, s) in labels.spans.iter().enumerate() {
-        let (a, b) = frames(s);
         match crate::cut::taught(&s.label) {
             Some("neutral") => span_peaks(&mut rec, crops, rest_frames(&labels.spans, i, fps), k, vote)
                 .iter()
@@ -400,7 +399,7 @@ fn calibrated_profile(
                 .for_each(|(p, r)| *r = r.max(*p)),
             Some(c) => {
                 if let Some(g) = classes.iter().position(|x| x == c) {
-                    let peak = span_peaks(&mut rec, crops, (a, b), k, vote)[g];
+                    let peak = span_peaks(&mut rec, crops, frames(s), k, vote)[g];
                     weakest[g] = Some(weakest[g].map_or(peak, |w: f32| w.min(peak)));
                 }
             }

@@ -185,6 +185,10 @@ impl ClipSpec {
             e.eye_open = [1.0 - 0.85 * k, 1.0 - 0.85 * k];
             e.brow_lower = 0.7 * k;
             e.smile = -0.5 * k;
+            // The grimace of a real cry: the lips part on the upper teeth, in sobs. With the
+            // eyes squeezed shut and teeth showing it looks like a laugh; its drawn brows and
+            // turned-down corners are what part them.
+            e.mouth_open = e.mouth_open.max(0.3 * k * (0.5 + 0.5 * (tf * 0.21 + b.drift.2).sin()));
         }
         if b.laugh > 0.0 {
             e.mouth_open = b.laugh * g;

@@ -93,6 +93,29 @@ fn the_actor_on_video_is_scored_against_its_own_script() {
     assert_eq!(v["face_lost_stops"], 0);
 }
 
+/// `--crops DIR` writes the model's input of every frame with a face, at the model's size.
+#[test]
+fn crops_are_written_at_the_models_input_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let (labels, crops) = (dir.path().join("labels.txt"), dir.path().join("crops"));
+    std::fs::write(&labels, "0 1 neutral\n").unwrap();
+    let (ok, _, err) = eval_video(&[
+        "--source",
+        "synthetic:90005",
+        "--labels",
+        labels.to_str().unwrap(),
+        "--calibrate",
+        "0",
+        "--crops",
+        crops.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let pngs: Vec<_> = std::fs::read_dir(&crops).unwrap().map(|e| e.unwrap().path()).collect();
+    assert!((25..=31).contains(&pngs.len()), "{} crops for 1 s", pngs.len());
+    let img = image::open(&pngs[0]).unwrap();
+    assert_eq!((img.width(), img.height()), (80, 80));
+}
+
 #[test]
 fn bad_labels_and_missing_files_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
@@ -115,9 +138,10 @@ fn shared(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// The shared real video, scored against its labels with no calibration: a floor the model
-/// shipped before the real-face fine-tune fails (it read her broad smile as `mouth_open` and
-/// `lip_bite`: 1 of 3 gesture spans, 5 wrong or unintended commands).
+/// The shared real video, scored against its labels with no calibration: a floor the models
+/// shipped before fail (before step 4: her broad smile read as `mouth_open` and `lip_bite`, 1 of
+/// 3 gesture spans, 5 wrong or unintended commands; step 4: 3, one of them `FWD` while she
+/// cries). Step 5 gives 1 (models/README.md).
 #[test]
 #[ignore = "needs ../shared"]
 fn shared_the_real_video_scores_above_its_floor() {
@@ -126,7 +150,9 @@ fn shared_the_real_video_scores_above_its_floor() {
     assert_eq!(v["face_found"], v["face_frames"], "the face in every frame");
     let false_commands = v["wrong_class"].as_u64().unwrap() + v["unintended"].as_u64().unwrap();
     assert!(v["gesture_spans_hit"].as_u64().unwrap() >= 2, "{}", v["commands"]);
-    assert!(false_commands <= 3, "{false_commands} wrong or unintended: {}", v["commands"]);
+    assert!(false_commands <= 2, "{false_commands} wrong or unintended: {}", v["commands"]);
+    let crying = v["commands"].as_array().unwrap().iter().filter(|c| c["label"] == "other").count();
+    assert_eq!(crying, 0, "a command while she cries with a hand over her mouth: {}", v["commands"]);
     // Her laugh with the head rolling (16–19.7 s) reads as a smile most of the time.
     let last = &v["spans"][4];
     assert_eq!(last["top_class"][0], "smile", "{last}");

@@ -12,11 +12,13 @@ impl Scene {
         // Features move with small head turns and nods.
         let (fu, fv) = (u - e.yaw * 0.08, v - e.pitch * 0.06);
         // Face outline: wider low down when the cheeks are puffed, narrower at the chin.
-        let lower = smoothstep(0.0, 0.6, v);
+        // A dropped jaw lowers the chin: the lower face grows longer.
+        let vo = if v > 0.0 { v / (1.0 + 0.12 * e.mouth_open) } else { v };
+        let lower = smoothstep(0.0, 0.6, vo);
         let w = id.face_w
-            * (1.0 + 0.40 * e.puff * lower * (1.0 - smoothstep(0.6, 1.0, v)))
-            * (1.0 - id.chin_taper * v.max(0.0).powi(2));
-        let r2 = (u / w).powi(2) + (v / 1.0).powi(2);
+            * (1.0 + 0.40 * e.puff * lower * (1.0 - smoothstep(0.6, 1.0, vo)))
+            * (1.0 - id.chin_taper * vo.max(0.0).powi(2));
+        let r2 = (u / w).powi(2) + vo.powi(2);
         let hair_r2 = (u / (id.face_w * 1.12)).powi(2) + ((v + 0.12) / 1.05).powi(2);
         let in_face = r2 <= 1.0;
         if !in_face {
@@ -64,7 +66,7 @@ impl Scene {
             let squint = e.cheek_raise[i];
             let open = (e.eye_open[i] * (1.0 - 0.7 * squint)).clamp(0.0, 1.0);
             let (du, dv) = (fu - ex, fv - id.eye_y);
-            let h = id.eye_h * open.max(0.06) * (1.0 + 0.45 * e.brow_raise);
+            let h = id.eye_h * open.max(0.06) * (1.0 + 0.6 * e.brow_raise); // raised brows widen the eyes
             if (du / id.eye_w).powi(2) + (dv / h).powi(2) <= 1.0 {
                 if open < 0.15 {
                     c = scale(id.skin, 0.55); // a shut lid: a dark lash line
@@ -89,10 +91,11 @@ impl Scene {
                 }
             }
             // Brow: a thick arc, up when raised, down and in when frowning.
-            let lift = 0.16 * e.brow_raise - 0.09 * e.brow_lower;
+            // Raised, they also arch higher in the middle.
+            let lift = 0.18 * e.brow_raise - 0.09 * e.brow_lower;
             let inner = -side * du; // > 0 towards the nose
             let by = id.eye_y - id.brow_gap - lift + 0.1 * e.brow_lower * inner.max(0.0) / id.eye_w
-                - 0.03 * (1.0 - (du / (id.eye_w * 1.3)).powi(2));
+                - (0.03 + 0.04 * e.brow_raise) * (1.0 - (du / (id.eye_w * 1.3)).powi(2));
             if du.abs() < id.eye_w * 1.3 && (fv - by).abs() < id.brow_thick * (1.0 + 0.6 * e.brow_lower) {
                 c = scale(id.hair, 0.9);
             }
@@ -108,7 +111,7 @@ impl Scene {
         let brow_y = id.eye_y - id.brow_gap;
         if e.brow_raise > 0.2 && fu.abs() < id.eye_dx + id.eye_w {
             for k in [0.07f32, 0.12] {
-                let y = brow_y - 0.16 * e.brow_raise - k - 0.02 * (fu * 4.0).cos();
+                let y = brow_y - 0.18 * e.brow_raise - k - 0.02 * (fu * 4.0).cos();
                 if (fv - y).abs() < 0.012 {
                     c = mix(c, scale(id.skin, 0.6), e.brow_raise);
                 }
@@ -120,15 +123,21 @@ impl Scene {
         if id.glasses && fu.abs() < id.eye_dx - id.eye_w * 1.5 && (fv - id.eye_y).abs() < 0.012 {
             c = [0.1, 0.1, 0.12];
         }
-        // Mouth.
-        // A smile widens the mouth, lifts its corners and parts the lips on the upper teeth; a
-        // frown pulls the corners well down; a lip bite presses the lips in.
-        // A laugh (a smile with the jaw dropped) stretches the mouth wider still.
-        let laugh = (e.smile.max(0.0) * e.mouth_open).min(1.0);
+        // Mouth, as real ones look at this size:
+        // - a smile widens the mouth, lifts its corners and parts the lips on a tall band of
+        //   upper teeth, dark at the corners; a laugh (a smile with the jaw dropped) stretches it
+        //   wider still and bares the lower teeth too;
+        // - a dropped jaw opens a tall, rounder mouth (the lips draw in at the sides);
+        // - a frown pulls the corners well down;
+        // - a lip bite narrows the mouth and sets the upper front teeth, not the whole row, on
+        //   the lower lip, drawn in under them: the lips stay closed at the sides.
+        let smile = e.smile.max(0.0);
+        let laugh = (smile * e.mouth_open).min(1.0);
         let mw = id.mouth_w
             * (1.0 - 0.4 * e.puff)
-            * (1.0 + 0.3 * e.smile.max(0.0) + 0.35 * laugh)
-            * (1.0 - 0.12 * e.lip_bite);
+            * (1.0 + 0.35 * smile + 0.3 * laugh)
+            * (1.0 - 0.35 * e.mouth_open * (1.0 - smile))
+            * (1.0 - 0.2 * e.lip_bite);
         // A smile deepens the folds from the nose wings to past the mouth corners.
         if e.smile > 0.1 {
             let (v0, v1) = (nose_tip - 0.02, id.mouth_y - 0.12 * e.smile + 0.06);
@@ -144,15 +153,12 @@ impl Scene {
         if fu.abs() < mw * 1.05 {
             let t = (fu / mw).clamp(-1.0, 1.0);
             let centre = id.mouth_y - e.smile * 0.16 * t * t + 0.04 * e.smile;
-            let open = e.mouth_open + 0.22 * e.smile.max(0.0);
-            let gap = 0.16 * open * (1.0 - t * t).max(0.0).sqrt();
+            let gap = (0.25 * e.mouth_open + 0.13 * smile * smile) * (1.0 - t * t).max(0.0).sqrt();
             let lip = 0.034 * (1.0 - 0.5 * e.puff) * (1.0 - t * t).max(0.2);
             let dv = fv - centre;
-            // Lip bite: the upper teeth rest on the lower lip, which is drawn in under them (a
-            // thin strip in shadow) and bunches the chin below it.
-            let bite = e.lip_bite * (1.0 - t * t).max(0.0).sqrt();
+            let bite = e.lip_bite * (1.0 - (t / 0.55).powi(2)).max(0.0).sqrt();
             let top = -gap * 0.35; // the upper lip's lower edge
-            let teeth_end = top + 0.08 * bite;
+            let teeth_end = top + 0.07 * bite;
             let lower_top = if bite > 0.15 { (gap * 0.65).max(teeth_end + 0.012) } else { gap * 0.65 };
             let lower_end = lower_top + lip * 1.3 * (1.0 - 0.6 * e.lip_bite);
             if fu.abs() <= mw {
@@ -163,14 +169,11 @@ impl Scene {
                 } else if bite > 0.15 && dv >= teeth_end && dv < lower_top {
                     c = scale(id.lips, 0.45); // the shadow the teeth cast on the lip
                 } else if gap > 0.004 && dv > top && dv < gap * 0.65 {
-                    // The open mouth: upper teeth, then the dark inside; a laugh bares the
-                    // lower teeth too.
-                    let lower_teeth = laugh > 0.1 && dv > gap * 0.65 - 0.04 * laugh;
-                    c = if dv < top + 0.03 + 0.03 * laugh || lower_teeth {
-                        [0.92, 0.9, 0.85]
-                    } else {
-                        [0.25, 0.05, 0.06]
-                    };
+                    // The open mouth: upper teeth (a smile's reach nearly to the lower lip, but
+                    // not into the corners), then the dark inside; a laugh bares the lower teeth.
+                    let upper_teeth = dv < top + 0.025 + 0.085 * smile && t.abs() < 0.85;
+                    let lower_teeth = laugh > 0.1 && dv > gap * 0.65 - 0.04 * laugh && t.abs() < 0.75;
+                    c = if upper_teeth || lower_teeth { [0.92, 0.9, 0.85] } else { [0.25, 0.05, 0.06] };
                 } else if dv >= lower_top && dv < lower_end {
                     c = if bite > 0.15 { scale(id.lips, 0.8) } else { id.lips }; // lower lip
                 }
@@ -272,6 +275,42 @@ mod tests {
             assert!(teeth > 0 && inside > 0, "seed {seed}: smile {teeth} {inside}");
             let (_, inside) = mouth_column(&scene, &face("mouth_open"));
             assert!(inside >= 30, "seed {seed}: mouth open {inside}");
+        }
+    }
+
+    /// How wide the teeth show across the mouth (face units): the widest row of teeth samples.
+    fn teeth_width(scene: &Scene, e: &Expression) -> f32 {
+        let y = scene.identity.mouth_y;
+        (0..60)
+            .map(|row| {
+                let v = y - 0.06 + row as f32 * 0.003;
+                let teeth = (0..300)
+                    .filter(|&k| {
+                        scene
+                            .shade(-0.6 + k as f32 * 0.004, v, e)
+                            .is_some_and(|c| c[1] / c[0] > 0.85 && c[2] / c[0] > 0.85)
+                    })
+                    .count();
+                teeth as f32 * 0.004
+            })
+            .fold(0.0, f32::max)
+    }
+
+    /// Real broad smiles show a wide band of upper teeth; a real lip bite shows the front teeth
+    /// only (our smile was a thin slit and our lip bite a full row, so real smiles read as lip
+    /// bites); a dropped jaw makes a rounder mouth and a longer face.
+    #[test]
+    fn a_smile_bares_a_wide_row_of_teeth_a_lip_bite_only_the_front_ones() {
+        for seed in 0..20 {
+            let mut scene = Scene::new(Identity::new(seed), &mut Rng::new(seed));
+            scene.identity.beard = None;
+            let (smile, bite) = (teeth_width(&scene, &face("smile")), teeth_width(&scene, &face("lip_bite")));
+            assert!(
+                smile > 2.0 * bite && bite > 0.1,
+                "seed {seed}: teeth {smile} wide in a smile, {bite} in a lip bite"
+            );
+            let chin = |e: &Expression| (0..400).filter(|&k| scene.shade(0.0, k as f32 * 0.003, e).is_some()).count();
+            assert!(chin(&face("mouth_open")) > chin(&face("neutral")) + 10, "seed {seed}: the jaw drops");
         }
     }
 

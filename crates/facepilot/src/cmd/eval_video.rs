@@ -36,6 +36,10 @@ pub struct EvalVideoArgs {
     /// Write every frame's probabilities and events here (CSV).
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Write the crop the model sees of every frame with a face here, as `FRAME.png` (to look
+    /// at what a real face becomes at the model's input).
+    #[arg(long, value_name = "DIR")]
+    crops: Option<PathBuf>,
     /// Print the score as JSON.
     #[arg(long)]
     json: bool,
@@ -47,6 +51,7 @@ pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
     let (config, net) = facepilot_model::folder::load(&a.model)?;
     let profile = super::profile_for(a.profile.as_deref(), &a.model)?;
     let classes = config.classes();
+    let size = config.image_size as u32;
     let labels = Labels::read(&a.labels, &classes)?;
     let spec = match (&a.video, &a.source) {
         (Some(v), _) => format!("video:{}", v.display()),
@@ -55,8 +60,13 @@ pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
     };
     let opts = SourceOptions { pace: Pace::Fast, seconds: labels.end_s() as f32, ..SourceOptions::default() };
     let mut source = facepilot_vision::source::open(&spec, &opts).with_context(|| format!("opening {spec}"))?;
-    let mut pipeline =
-        Pipeline::new(config, &net, &profile, FaceMode::Detector).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
+    let mut pipeline = Pipeline::new(config, &net, &profile, FaceMode::Detector)
+        .map_err(anyhow::Error::msg)?
+        .calibrate(a.calibrate)
+        .keep_crops(a.crops.is_some());
+    if let Some(dir) = &a.crops {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     let mut trace = match &a.trace {
         Some(p) => Some(facepilot_vision::trace::Trace::create(p, &classes)?),
         None => None,
@@ -68,6 +78,13 @@ pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
         let t_s = f.captured_at_us.saturating_sub(*first.get_or_insert(f.captured_at_us)) as f64 / 1e6;
         if let Some(t) = trace.as_mut() {
             t.write(&f, &out)?;
+        }
+        if let (Some(dir), Some(crop)) = (&a.crops, out.crop.take()) {
+            let path = dir.join(format!("{:05}.png", f.index));
+            image::RgbImage::from_raw(size, size, crop)
+                .context("a crop of the wrong size")?
+                .save(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
         }
         let top = out.probabilities.as_ref().map(|p| classes[argmax(p)].clone());
         frames.push(FrameRecord { t_s, face: out.face.is_some(), top });

@@ -10,7 +10,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="${CARGO_TARGET_DIR:-target}/release/facepilot"
-if ! "$bin" sim --help 2>/dev/null | grep -q -- --zenoh-listen; then
+# The help is read whole before it is searched: `grep -q` in a pipe stops reading at the first
+# match, and under pipefail the binary's failed write to the closed pipe failed this check.
+help=$("$bin" sim --help 2>/dev/null || true)
+if ! grep -q -- --zenoh-listen <<<"$help"; then
   echo "$bin was built without ROS 2: cargo build --release --workspace --all-targets --features facepilot/ros2" >&2
   exit 1
 fi

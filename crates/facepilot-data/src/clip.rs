@@ -187,7 +187,7 @@ impl ClipSpec {
             e.smile = -0.5 * k;
             // The grimace of a real cry: the lips part on the upper teeth, in sobs. With the
             // eyes squeezed shut and teeth showing it looks like a laugh; its drawn brows and
-            // turned-down corners are what part them.
+            // turned-down corners are what tell it from one.
             e.mouth_open = e.mouth_open.max(0.3 * k * (0.5 + 0.5 * (tf * 0.21 + b.drift.2).sin()));
         }
         if b.laugh > 0.0 {

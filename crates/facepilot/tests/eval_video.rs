@@ -112,8 +112,12 @@ fn crops_are_written_at_the_models_input_size() {
     assert!(ok, "{err}");
     let pngs: Vec<_> = std::fs::read_dir(&crops).unwrap().map(|e| e.unwrap().path()).collect();
     assert!((25..=31).contains(&pngs.len()), "{} crops for 1 s", pngs.len());
-    let img = image::open(&pngs[0]).unwrap();
+    let img = image::open(&pngs[0]).unwrap().to_rgb8();
     assert_eq!((img.width(), img.height()), (80, 80));
+    // A face, not a blank: the crop's middle (the face) differs from its corner (the room).
+    let (mid, corner) = (img.get_pixel(40, 40).0, img.get_pixel(2, 2).0);
+    let far: u32 = (0..3).map(|k| mid[k].abs_diff(corner[k]) as u32).sum();
+    assert!(far > 30, "the crop's middle {mid:?} and corner {corner:?} look alike");
 }
 
 #[test]

@@ -36,8 +36,8 @@ pub struct EvalVideoArgs {
     /// Write every frame's probabilities and events here (CSV).
     #[arg(long)]
     trace: Option<PathBuf>,
-    /// Write the crop the model sees of every frame with a face here, as `FRAME.png` (to look
-    /// at what a real face becomes at the model's input).
+    /// Write the crop the model reads of each frame here, as `FRAME.png` (to look at what a real
+    /// face becomes at the model's input); files of an earlier run in DIR are left as they are.
     #[arg(long, value_name = "DIR")]
     crops: Option<PathBuf>,
     /// Print the score as JSON.

@@ -248,13 +248,18 @@ mod tests {
         e
     }
 
+    /// Near-white, whatever the light's colour: teeth (lips, skin and the mouth's inside are red).
+    fn looks_like_teeth(c: [f32; 3]) -> bool {
+        c[1] / c[0] > 0.85 && c[2] / c[0] > 0.85
+    }
+
     /// What the mouth shows down its middle: (teeth samples, dark-inside samples).
     fn mouth_column(scene: &Scene, e: &Expression) -> (usize, usize) {
         let y = scene.identity.mouth_y;
         let (mut teeth, mut inside) = (0, 0);
         for k in 0..150 {
             let c = scene.shade(0.0, y - 0.1 + k as f32 * 0.002, e).unwrap();
-            if c[1] / c[0] > 0.85 && c[2] / c[0] > 0.85 {
+            if looks_like_teeth(c) {
                 teeth += 1;
             } else if c[1] / c[0] < 0.3 {
                 inside += 1;
@@ -285,11 +290,7 @@ mod tests {
             .map(|row| {
                 let v = y - 0.06 + row as f32 * 0.003;
                 let teeth = (0..300)
-                    .filter(|&k| {
-                        scene
-                            .shade(-0.6 + k as f32 * 0.004, v, e)
-                            .is_some_and(|c| c[1] / c[0] > 0.85 && c[2] / c[0] > 0.85)
-                    })
+                    .filter(|&k| scene.shade(-0.6 + k as f32 * 0.004, v, e).is_some_and(looks_like_teeth))
                     .count();
                 teeth as f32 * 0.004
             })

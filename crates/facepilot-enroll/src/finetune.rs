@@ -20,6 +20,12 @@ use crate::replay::replay_clips;
 
 /// Steps an epoch takes at least (a short session's clips make only a few batches).
 pub const MIN_STEPS: usize = 8;
+/// The last epoch, on every repetition, at this share of the peak learning rate.
+pub const LAST_EPOCH_LR: f64 = 0.5;
+
+fn neutral_label(classes: &[String]) -> usize {
+    classes.iter().position(|c| c == "neutral").unwrap_or(usize::MAX)
+}
 
 /// How the personal model is trained.
 #[derive(Debug, Clone)]
@@ -100,6 +106,9 @@ pub struct EnrollReport {
     pub epochs: usize,
     /// The best epoch (its weights were kept).
     pub best_epoch: usize,
+    /// Whether one more epoch then trained on every repetition, the held-out ones too (when a
+    /// gesture was held out): the report is on the best epoch's weights, before it.
+    pub last_epoch_on_every_repetition: bool,
     /// Seconds spent training.
     pub train_seconds: f64,
     /// What calibration on the user's rest set in the profile.
@@ -163,13 +172,16 @@ pub fn enroll_model(
     let replay_n = replay.len();
     let mut set = ClipSet { classes: classes.clone(), size, clips: Vec::new(), skipped: Vec::new() };
     let (mut train, mut val) = (Vec::new(), Vec::new());
+    // The held-out clips as training would take them, for the last epoch (below).
+    let mut held_out_train = Vec::new();
     for Cut { clip, held_out, rep } in cuts {
         let i = set.clips.len();
         set.clips.push(clip);
+        let times = if rep.is_some() { opts.gesture_repeat.max(1) } else { 1 };
         if held_out {
             val.push(i);
+            held_out_train.extend(std::iter::repeat_n(i, times));
         } else {
-            let times = if rep.is_some() { opts.gesture_repeat.max(1) } else { 1 };
             train.extend(std::iter::repeat_n(i, times));
         }
     }
@@ -214,14 +226,46 @@ pub fn enroll_model(
         Init::Model(weights),
         progress,
     )?;
-    let train_seconds = t0.elapsed().as_secs_f64();
     let model_path = out.join("model.safetensors");
     outcome.best.save(&config, &model_path)?;
+    // The report is on the repetitions the chosen epoch never saw.
     let eval = held_out_eval(&outcome.best);
     write_report(out, &eval, &outcome.state.history)?;
+    // Then one more epoch with every repetition: a gesture the base network reads weakly on this
+    // face (a full beard over puffed cheeks) is learnt from three repetitions rather than two.
+    let last_epoch_on_every_repetition = held_out_train.iter().any(|&i| set.clips[i].label != neutral_label(&classes));
+    let final_net = if last_epoch_on_every_repetition {
+        let mut all = train.clone();
+        all.extend(&held_out_train);
+        let last = TrainOptions {
+            epochs: 1,
+            patience: 1,
+            lr: opts.lr * LAST_EPOCH_LR,
+            steps_per_epoch: all.len().div_ceil(16).max(MIN_STEPS),
+            ..t_opts.clone()
+        };
+        train_run(
+            RunData { set: &set, train: &all, val_set: &set, val: &[] },
+            &config,
+            &last,
+            &run_dir.join("all"),
+            Init::Model(model_path.clone()),
+            // Its steps continue the bar; its epoch line would show a held-out loss it has not.
+            &mut |p| {
+                if let Progress::Step { step, steps, loss, clips_per_s, .. } = p {
+                    progress(Progress::Step { epoch: outcome.state.epochs_done + 1, step, steps, loss, clips_per_s })
+                }
+            },
+        )?
+        .best
+    } else {
+        outcome.best
+    };
+    final_net.save(&config, &model_path)?;
+    let train_seconds = t0.elapsed().as_secs_f64();
 
     // The profile: the user's bindings, thresholds calibrated on their rest with the new model.
-    let (profile, calibration) = calibrated_profile(crops, labels, &config, &outcome.best, profile);
+    let (profile, calibration) = calibrated_profile(crops, labels, &config, &final_net, profile);
     let pp = out.join("profile.toml");
     std::fs::write(&pp, profile.to_toml()).map_err(io(&pp))?;
     let report = EnrollReport {
@@ -232,6 +276,7 @@ pub fn enroll_model(
         accuracy: eval.accuracy,
         epochs: outcome.state.epochs_done,
         best_epoch: outcome.state.best_epoch,
+        last_epoch_on_every_repetition,
         train_seconds,
         calibration,
     };
@@ -240,6 +285,7 @@ pub fn enroll_model(
     // The run folder's checkpoints are the same weights again: keep only its metrics.
     for f in ["best.safetensors", "last.safetensors", "config.json", "base.safetensors"] {
         let _ = std::fs::remove_file(run_dir.join(f));
+        let _ = std::fs::remove_file(run_dir.join("all").join(f));
     }
     Ok(report)
 }

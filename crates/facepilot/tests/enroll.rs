@@ -88,6 +88,10 @@ fn a_hard_face_enrolled_in_a_short_session_beats_the_shipped_model_and_learns_a_
         assert!(out.join(f).is_file(), "{f} missing: {stderr}");
     }
     assert!(stdout.contains("try it:"), "{stdout}");
+    // Two repetitions each, one held out: the last epoch trains on both.
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("enroll.json")).unwrap()).unwrap();
+    assert_eq!(report["last_epoch_on_every_repetition"], true, "{report}");
     let (config, _) = facepilot_model::folder::load(&out).unwrap();
     assert_eq!(config.num_classes, 12);
     assert_eq!(config.classes()[11], "eyes_closed");

@@ -22,9 +22,12 @@ use crate::replay::replay_clips;
 pub const MIN_STEPS: usize = 8;
 /// The last epoch, on every repetition, at this share of the peak learning rate.
 pub const LAST_EPOCH_LR: f64 = 0.5;
+/// Clips per step.
+const BATCH: usize = 16;
 
-fn neutral_label(classes: &[String]) -> usize {
-    classes.iter().position(|c| c == "neutral").unwrap_or(usize::MAX)
+/// Steps of an epoch over `clips` training clips.
+fn steps_per_epoch(clips: usize) -> usize {
+    clips.div_ceil(BATCH).max(MIN_STEPS)
 }
 
 /// How the personal model is trained.
@@ -173,7 +176,7 @@ pub fn enroll_model(
     let mut set = ClipSet { classes: classes.clone(), size, clips: Vec::new(), skipped: Vec::new() };
     let (mut train, mut val) = (Vec::new(), Vec::new());
     // The held-out clips as training would take them, for the last epoch (below).
-    let mut held_out_train = Vec::new();
+    let (mut held_out_train, mut gesture_held_out) = (Vec::new(), false);
     for Cut { clip, held_out, rep } in cuts {
         let i = set.clips.len();
         set.clips.push(clip);
@@ -181,6 +184,7 @@ pub fn enroll_model(
         if held_out {
             val.push(i);
             held_out_train.extend(std::iter::repeat_n(i, times));
+            gesture_held_out |= rep.is_some();
         } else {
             train.extend(std::iter::repeat_n(i, times));
         }
@@ -205,12 +209,12 @@ pub fn enroll_model(
     let t_opts = TrainOptions {
         epochs: opts.epochs,
         patience: opts.patience,
-        batch: 16,
+        batch: BATCH,
         lr: opts.lr,
         seed: opts.seed,
         augment: true,
         // A short session is a handful of batches: an epoch takes at least MIN_STEPS steps.
-        steps_per_epoch: train.len().div_ceil(16).max(MIN_STEPS),
+        steps_per_epoch: steps_per_epoch(train.len()),
         pretrain_epochs: 0,
         idle_windows: 0.0,
         shards: 2,
@@ -233,18 +237,17 @@ pub fn enroll_model(
     write_report(out, &eval, &outcome.state.history)?;
     // Then one more epoch with every repetition: a gesture the base network reads weakly on this
     // face (a full beard over puffed cheeks) is learnt from three repetitions rather than two.
-    let last_epoch_on_every_repetition = held_out_train.iter().any(|&i| set.clips[i].label != neutral_label(&classes));
-    let final_net = if last_epoch_on_every_repetition {
-        let mut all = train.clone();
+    let final_net = if gesture_held_out {
+        let mut all = train;
         all.extend(&held_out_train);
         let last = TrainOptions {
             epochs: 1,
             patience: 1,
             lr: opts.lr * LAST_EPOCH_LR,
-            steps_per_epoch: all.len().div_ceil(16).max(MIN_STEPS),
-            ..t_opts.clone()
+            steps_per_epoch: steps_per_epoch(all.len()),
+            ..t_opts
         };
-        train_run(
+        let net = train_run(
             RunData { set: &set, train: &all, val_set: &set, val: &[] },
             &config,
             &last,
@@ -257,11 +260,12 @@ pub fn enroll_model(
                 }
             },
         )?
-        .best
+        .best;
+        net.save(&config, &model_path)?;
+        net
     } else {
         outcome.best
     };
-    final_net.save(&config, &model_path)?;
     let train_seconds = t0.elapsed().as_secs_f64();
 
     // The profile: the user's bindings, thresholds calibrated on their rest with the new model.
@@ -276,7 +280,7 @@ pub fn enroll_model(
         accuracy: eval.accuracy,
         epochs: outcome.state.epochs_done,
         best_epoch: outcome.state.best_epoch,
-        last_epoch_on_every_repetition,
+        last_epoch_on_every_repetition: gesture_held_out,
         train_seconds,
         calibration,
     };

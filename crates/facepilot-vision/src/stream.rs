@@ -56,10 +56,16 @@ impl View {
 
     /// Adds a normalised frame; the logits of the window ending on it, once the ring is full.
     fn push(&mut self, input: &[f32]) -> Option<Vec<f32>> {
+        let features = self.engine.frame(input, self.size);
+        self.push_features(features)
+    }
+
+    /// [`View::push`] with the frame's features already computed.
+    fn push_features(&mut self, features: Vec<f32>) -> Option<Vec<f32>> {
         if self.ring.len() == self.span {
             self.ring.pop_front();
         }
-        self.ring.push_back(self.engine.frame(input, self.size));
+        self.ring.push_back(features);
         if self.ring.len() < self.span {
             return None;
         }
@@ -102,19 +108,27 @@ struct Views {
     readout: Readout,
     /// One per `readout.views`, in order.
     rings: Vec<View>,
-    /// One view's input, reused.
-    scratch: Vec<f32>,
+    /// The views' inputs, reused.
+    scratch: Vec<Vec<f32>>,
 }
 
 impl Views {
-    /// Adds a frame to every view; their windows' logits summed in class order, once full.
+    /// Adds a frame to every view; their windows' logits summed in class order, once full. The
+    /// views' features are computed in step, reading the network's larger weights once for all.
     fn push(&mut self, input: &[f32]) -> Option<Vec<f32>> {
+        let (Some(first), n) = (self.rings.first(), self.readout.views.len()) else { return None };
+        let (engine, size) = (first.engine.clone(), first.size);
+        self.scratch.resize_with(n, Vec::new);
+        for (spec, x) in self.readout.views.iter().zip(&mut self.scratch) {
+            x.clear();
+            x.extend_from_slice(input);
+            spec.apply(x, size);
+        }
+        let inputs: Vec<&[f32]> = self.scratch.iter().map(Vec::as_slice).collect();
+        let features = engine.frames_in_step(&inputs, size);
         let mut sum: Option<Vec<f32>> = None;
-        for (spec, view) in self.readout.views.iter().zip(&mut self.rings) {
-            self.scratch.clear();
-            self.scratch.extend_from_slice(input);
-            spec.apply(&mut self.scratch, view.size);
-            if let Some(logits) = view.push(&self.scratch) {
+        for ((spec, view), f) in self.readout.views.iter().zip(&mut self.rings).zip(features) {
+            if let Some(logits) = view.push_features(f) {
                 let acc = sum.get_or_insert_with(|| vec![0.0; logits.len()]);
                 self.readout.add(acc, spec, &logits);
             }

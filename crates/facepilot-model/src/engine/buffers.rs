@@ -1,6 +1,10 @@
 //! Layer buffers recycled per thread. A frame allocates ~100 buffers of the same sizes every
 //! frame; fresh ones come zeroed (a memset each, 6 % of a frame in `perf`), though every
 //! kernel overwrites its output whole. A recycled buffer keeps stale values instead.
+//!
+//! A buffer is zeroed once, over its whole capacity, when it is allocated or grown; after
+//! that a `take` shorter or longer than the buffer's last use only moves its length (zeroing
+//! the difference cost another 5 % of a frame, since buffers move between layers of every size).
 
 use std::cell::RefCell;
 
@@ -27,15 +31,20 @@ pub fn take(n: usize) -> Vec<f32> {
         i.map(|i| f.swap_remove(i))
     });
     let mut v = found.unwrap_or_default();
-    if v.len() >= n {
-        v.truncate(n);
-    } else {
+    if v.capacity() < n {
         v.resize(n, 0.0);
+        v.resize(v.capacity(), 0.0);
     }
+    // SAFETY: `n <= capacity`, and every value up to the capacity was initialised: this
+    // module's buffers are zeroed to their capacity when allocated or grown (just above), and
+    // only buffers from `take` come back through `give` (the module is private to the engine,
+    // whose callers write f32 values only).
+    unsafe { v.set_len(n) };
     v
 }
 
-/// Returns a buffer for a later [`take`].
+/// Returns a buffer for a later [`take`]: only buffers that came from `take`, which relies on
+/// every value up to a buffer's capacity having been written.
 pub fn give(v: Vec<f32>) {
     FREE.with(|f| {
         let mut f = f.borrow_mut();

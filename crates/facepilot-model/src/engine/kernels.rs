@@ -83,11 +83,8 @@ impl Conv {
         if self.depthwise {
             let kk = self.k * self.k;
             let mut scratch = super::buffers::take(phases_len(self.k, self.stride, h, w));
-            for (i, o) in out.chunks_exact_mut(ho * wo).enumerate() {
-                let ch = c0 + i;
-                let plane = &src[ch * h * w..(ch + 1) * h * w];
-                depthwise_plane(plane, h, w, &self.weight[ch * kk..(ch + 1) * kk], bias[i], self, o, &mut scratch);
-            }
+            let planes = &src[c0 * h * w..c1 * h * w];
+            depthwise_planes(planes, h, w, &self.weight[c0 * kk..c1 * kk], bias, self, out, &mut scratch);
             super::buffers::give(scratch);
         } else {
             let cin = self.cin * self.k * self.k;
@@ -167,15 +164,17 @@ fn im2col(x: &[f32], cin: usize, h: usize, w: usize, k: usize, s: usize) -> Vec<
     cols
 }
 
-/// One depthwise channel: dispatches to copies of the kernel specialised (by constant
-/// propagation) for the common (k, stride) pairs, compiled for AVX2/FMA where the CPU has them.
+/// Depthwise channels (`x` holds their input planes, `out` their outputs): dispatches once per
+/// layer to copies of the kernel specialised (by constant propagation) for the common
+/// (k, stride) pairs, compiled for AVX2/FMA where the CPU has them. (Dispatching per plane cost
+/// as much as the late layers' 4×4 planes themselves.)
 #[allow(clippy::too_many_arguments)]
-fn depthwise_plane(
+fn depthwise_planes(
     x: &[f32],
     h: usize,
     w: usize,
     wt: &[f32],
-    bias: f32,
+    bias: &[f32],
     c: &Conv,
     out: &mut [f32],
     scratch: &mut Vec<f32>,
@@ -183,23 +182,23 @@ fn depthwise_plane(
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU supports the features the function is compiled for.
-        unsafe { depthwise_plane_avx2(x, h, w, wt, bias, c, out, scratch) };
+        unsafe { depthwise_planes_avx2(x, h, w, wt, bias, c, out, scratch) };
         return;
     }
-    depthwise_plane_any(x, h, w, wt, bias, c, out, scratch);
+    depthwise_planes_any(x, h, w, wt, bias, c, out, scratch);
 }
 
 macro_rules! specialised {
     ($simd:literal, $x:ident, $h:ident, $w:ident, $wt:ident, $bias:ident, $c:ident, $out:ident, $scratch:ident) => {
         match ($c.k, $c.stride) {
-            (3, 1) => depthwise_plane_body::<$simd>(3, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (3, 2) => depthwise_plane_body::<$simd>(3, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (5, 1) => depthwise_plane_body::<$simd>(5, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (5, 2) => depthwise_plane_body::<$simd>(5, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (1, 1) => depthwise_plane_body::<$simd>(1, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (7, 1) => depthwise_plane_body::<$simd>(7, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (7, 2) => depthwise_plane_body::<$simd>(7, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
-            (k, s) => depthwise_plane_body::<$simd>(k, s, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (3, 1) => depthwise_planes_body::<$simd>(3, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (3, 2) => depthwise_planes_body::<$simd>(3, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (5, 1) => depthwise_planes_body::<$simd>(5, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (5, 2) => depthwise_planes_body::<$simd>(5, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (1, 1) => depthwise_planes_body::<$simd>(1, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (7, 1) => depthwise_planes_body::<$simd>(7, 1, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (7, 2) => depthwise_planes_body::<$simd>(7, 2, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
+            (k, s) => depthwise_planes_body::<$simd>(k, s, $x, $h, $w, $wt, $bias, $c.relu, $out, $scratch),
         }
     };
 }
@@ -207,12 +206,12 @@ macro_rules! specialised {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-fn depthwise_plane_avx2(
+fn depthwise_planes_avx2(
     x: &[f32],
     h: usize,
     w: usize,
     wt: &[f32],
-    bias: f32,
+    bias: &[f32],
     c: &Conv,
     out: &mut [f32],
     scratch: &mut Vec<f32>,
@@ -221,12 +220,12 @@ fn depthwise_plane_avx2(
 }
 
 #[allow(clippy::too_many_arguments)]
-fn depthwise_plane_any(
+fn depthwise_planes_any(
     x: &[f32],
     h: usize,
     w: usize,
     wt: &[f32],
-    bias: f32,
+    bias: &[f32],
     c: &Conv,
     out: &mut [f32],
     scratch: &mut Vec<f32>,
@@ -234,23 +233,24 @@ fn depthwise_plane_any(
     specialised!(false, x, h, w, wt, bias, c, out, scratch)
 }
 
-/// One channel. The input is laid out zero-padded and split into `stride × stride` phases
+/// Each channel's input is laid out zero-padded and split into `stride × stride` phases
 /// (phase (qy, qx) holds padded pixels (qy + i·s, qx + j·s)), all `wq` wide. Output pixel
 /// (oy, ox) of tap (ky, kx) then reads phase (ky mod s, kx mod s) at (oy + ky/s, ox + kx/s),
 /// so each tap reads a row contiguously. Eight outputs of a row at a time sum all k·k taps in
 /// a register and are stored once, ReLU applied (a tap at a time over the plane cost a load and
-/// a store per tap, and a copy out).
+/// a store per tap, and a copy out). The layout and the taps' offsets are the same for every
+/// channel of a layer, so they are worked out once.
 /// `SIMD`: compiled inside an AVX2/FMA function.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn depthwise_plane_body<const SIMD: bool>(
+fn depthwise_planes_body<const SIMD: bool>(
     k: usize,
     s: usize,
     x: &[f32],
     h: usize,
     w: usize,
     wt: &[f32],
-    bias: f32,
+    bias: &[f32],
     relu_after: bool,
     out: &mut [f32],
     scratch: &mut Vec<f32>,
@@ -259,35 +259,56 @@ fn depthwise_plane_body<const SIMD: bool>(
     let (ho, wo) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
     let (hq, wq) = ((h + 2 * p).div_ceil(s), (w + 2 * p).div_ceil(s));
     let phase_len = (hq + 1) * wq; // one spare row: the last taps run a few columns over
-    // Every phase element is written once (input value or padding zero): no separate memset.
+    // Every phase element is written once per channel (input value or padding zero): no memset.
     scratch.resize(phases_len(k, s, h, w), 0.0);
     let phases = &mut scratch[..];
-    match s {
-        1 => pad_plane(x, h, w, p, wq, phases),
-        2 => split_phases::<SIMD>(x, h, w, p, hq, wq, phase_len, phases),
-        _ => gather_phases(x, h, w, p, s, hq, wq, phase_len, phases),
-    }
     let start = |t: usize| {
         let (ky, kx) = (t / k, t % k);
         ((ky % s) * s + kx % s) * phase_len + (ky / s) * wq + kx / s
     };
     let g = Grid { ho, wo, wq, relu: relu_after };
+    let kk = k * k;
+    let channels = x.chunks_exact(h * w).zip(out.chunks_exact_mut(ho * wo)).zip(wt.chunks_exact(kk).zip(bias));
+    macro_rules! each_channel {
+        (|$plane:ident, $o:ident, $wc:ident, $b:ident| $body:expr) => {
+            for (($plane, $o), ($wc, &$b)) in channels {
+                match s {
+                    1 => pad_plane::<SIMD>($plane, h, w, p, wq, phases),
+                    2 => split_phases::<SIMD>($plane, h, w, p, hq, wq, phase_len, phases),
+                    _ => gather_phases($plane, h, w, p, s, hq, wq, phase_len, phases),
+                }
+                $body
+            }
+        };
+    }
     match k {
-        1 => depthwise_taps::<SIMD, 1>(&tap_starts(start), wt, bias, phases, g, out),
-        3 => depthwise_taps::<SIMD, 9>(&tap_starts(start), wt, bias, phases, g, out),
-        5 => depthwise_taps::<SIMD, 25>(&tap_starts(start), wt, bias, phases, g, out),
-        7 => depthwise_taps::<SIMD, 49>(&tap_starts(start), wt, bias, phases, g, out),
-        _ => {
-            for (oy, orow) in out.chunks_exact_mut(wo).enumerate() {
-                orow.fill(bias);
-                for (t, &wv) in wt.iter().enumerate().take(k * k) {
+        1 => {
+            let offs = tap_starts::<1>(start);
+            each_channel!(|plane, o, wc, b| depthwise_taps::<SIMD, 1>(&offs, wc, b, phases, g, o))
+        }
+        3 => {
+            let offs = tap_starts::<9>(start);
+            each_channel!(|plane, o, wc, b| depthwise_taps::<SIMD, 9>(&offs, wc, b, phases, g, o))
+        }
+        5 => {
+            let offs = tap_starts::<25>(start);
+            each_channel!(|plane, o, wc, b| depthwise_taps::<SIMD, 25>(&offs, wc, b, phases, g, o))
+        }
+        7 => {
+            let offs = tap_starts::<49>(start);
+            each_channel!(|plane, o, wc, b| depthwise_taps::<SIMD, 49>(&offs, wc, b, phases, g, o))
+        }
+        _ => each_channel!(|plane, o, wc, b| {
+            for (oy, orow) in o.chunks_exact_mut(wo).enumerate() {
+                orow.fill(b);
+                for (t, &wv) in wc.iter().enumerate() {
                     axpy_body(orow, wv, &phases[start(t) + oy * wq..][..wo]);
                 }
                 if relu_after {
                     relu(orow);
                 }
             }
-        }
+        }),
     }
 }
 
@@ -300,16 +321,107 @@ fn phases_len(k: usize, s: usize, h: usize, w: usize) -> usize {
     s * s * (hq + 1) * wq + WIDE
 }
 
-/// Stride 1: the plane zero-padded by `p` on every side, `wq = w + 2p` wide.
+/// Stride 1: the plane zero-padded by `p` on every side, `wq = w + 2p` wide. The rows are
+/// short (4 to 56 values), so they are copied by vector moves in line: a `memcpy` call per row
+/// cost as much as the copy.
 #[inline(always)]
-fn pad_plane(x: &[f32], h: usize, w: usize, p: usize, wq: usize, phases: &mut [f32]) {
-    phases[..p * wq].fill(0.0);
+fn pad_plane<const SIMD: bool>(x: &[f32], h: usize, w: usize, p: usize, wq: usize, phases: &mut [f32]) {
+    fill_zero::<SIMD>(&mut phases[..p * wq]);
     for (dst, row) in phases[p * wq..].chunks_exact_mut(wq).zip(x.chunks_exact(w)).take(h) {
         dst[..p].fill(0.0);
-        dst[p..p + w].copy_from_slice(row);
+        copy_short::<SIMD>(row, &mut dst[p..p + w]);
         dst[p + w..].fill(0.0);
     }
-    phases[(p + h) * wq..].fill(0.0);
+    fill_zero::<SIMD>(&mut phases[(p + h) * wq..]);
+}
+
+/// `dst.copy_from_slice(src)`, by eight-value moves and a masked tail where `SIMD`.
+#[inline(always)]
+fn copy_short<const SIMD: bool>(src: &[f32], dst: &mut [f32]) {
+    assert_eq!(src.len(), dst.len(), "copy: lengths");
+    #[cfg(target_arch = "x86_64")]
+    if SIMD {
+        // SAFETY: `SIMD` only inside AVX2/FMA functions run on a CPU that has them; the
+        // lengths are equal (above).
+        unsafe { copy_short_avx2(src, dst) };
+        return;
+    }
+    dst.copy_from_slice(src);
+}
+
+/// `dst.fill(0.0)`, as [`copy_short`].
+#[inline(always)]
+fn fill_zero<const SIMD: bool>(dst: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if SIMD {
+        // SAFETY: as in `copy_short`.
+        unsafe { fill_zero_avx2(dst) };
+        return;
+    }
+    dst.fill(0.0);
+}
+
+/// Lanes below `rem` set, for a masked load or store of a row's last `rem` (< 8) values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn tail_mask(rem: usize) -> std::arch::x86_64::__m256i {
+    use std::arch::x86_64::*;
+    _mm256_cmpgt_epi32(_mm256_set1_epi32(rem as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7))
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn copy_short_avx2(src: &[f32], dst: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let n = src.len().min(dst.len());
+    let (s, d) = (src.as_ptr(), dst.as_mut_ptr());
+    // SAFETY: every move lies inside 0..n. A short tail is moved as the last eight (or four)
+    // values, overlapping the move before it: masked moves are slow on AMD's cores.
+    unsafe {
+        if n >= LANES {
+            let mut i = 0;
+            while i + LANES < n {
+                _mm256_storeu_ps(d.add(i), _mm256_loadu_ps(s.add(i)));
+                i += LANES;
+            }
+            _mm256_storeu_ps(d.add(n - LANES), _mm256_loadu_ps(s.add(n - LANES)));
+        } else if n >= 4 {
+            _mm_storeu_ps(d, _mm_loadu_ps(s));
+            _mm_storeu_ps(d.add(n - 4), _mm_loadu_ps(s.add(n - 4)));
+        } else {
+            for i in 0..n {
+                *d.add(i) = *s.add(i);
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn fill_zero_avx2(dst: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let (n, d) = (dst.len(), dst.as_mut_ptr());
+    // SAFETY: as in `copy_short_avx2`.
+    unsafe {
+        if n >= LANES {
+            let mut i = 0;
+            while i + LANES < n {
+                _mm256_storeu_ps(d.add(i), _mm256_setzero_ps());
+                i += LANES;
+            }
+            _mm256_storeu_ps(d.add(n - LANES), _mm256_setzero_ps());
+        } else if n >= 4 {
+            _mm_storeu_ps(d, _mm_setzero_ps());
+            _mm_storeu_ps(d.add(n - 4), _mm_setzero_ps());
+        } else {
+            for i in 0..n {
+                *d.add(i) = 0.0;
+            }
+        }
+    }
 }
 
 /// Stride 2: each input row's even and odd columns go to the two column phases of its row
@@ -569,8 +681,7 @@ depthwise_taps_simd!(
     _mm256_max_ps,
     _mm256_storeu_ps,
     _mm256_maskstore_ps,
-    // Lanes below `rem` set.
-    |rem| _mm256_cmpgt_epi32(_mm256_set1_epi32(rem as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7))
+    |rem| tail_mask(rem)
 );
 depthwise_taps_simd!(
     depthwise_taps_avx512,
@@ -661,6 +772,89 @@ fn matvec_rows(w: &[f32], b: Option<&[f32]>, x: &[f32], r0: usize, y: &mut [f32]
     }
 }
 
+/// Most vectors [`matvec_many`] takes per pass over the weights.
+pub const MANY: usize = 4;
+
+/// `W x + b` for several vectors at once (`xs`, each as long as a row of `W`), reading each
+/// row of `W` once for up to [`MANY`] of them. The squeeze-excite and projection weights are
+/// megabytes a frame, read from beyond the core's cache; frames run together read them once.
+/// Each result equals [`matvec`]'s bit for bit (the same order of additions).
+pub fn matvec_many(w: &[f32], b: Option<&[f32]>, xs: &[&[f32]], out: usize) -> Vec<Vec<f32>> {
+    let mut ys = vec![vec![0.0; out]; xs.len()];
+    for (xs, ys) in xs.chunks(MANY).zip(ys.chunks_mut(MANY)) {
+        match xs.len() {
+            1 => many_rows::<1>(w, b, xs, ys),
+            2 => many_rows::<2>(w, b, xs, ys),
+            3 => many_rows::<3>(w, b, xs, ys),
+            _ => many_rows::<MANY>(w, b, xs, ys),
+        }
+    }
+    ys
+}
+
+/// `V` vectors through every row of `W`, with AVX2/FMA where the CPU has them.
+fn many_rows<const V: usize>(w: &[f32], b: Option<&[f32]>, xs: &[&[f32]], ys: &mut [Vec<f32>]) {
+    let n = xs[0].len();
+    assert!(
+        xs.len() == V && ys.len() == V && xs.iter().all(|x| x.len() == n) && ys.iter().all(|y| w.len() >= y.len() * n),
+        "matvec_many: shapes"
+    );
+    let xs: [&[f32]; V] = std::array::from_fn(|v| xs[v]);
+    for o in 0..ys[0].len() {
+        let row = &w[o * n..(o + 1) * n];
+        let dots = dots_many::<V>(row, &xs);
+        for (y, d) in ys.iter_mut().zip(dots) {
+            y[o] = d + b.map_or(0.0, |b| b[o]);
+        }
+    }
+}
+
+/// `[a · x for x in xs]`, each equal to [`dot`]'s, with AVX2/FMA where the CPU has them.
+#[inline]
+fn dots_many<const V: usize>(a: &[f32], xs: &[&[f32]; V]) -> [f32; V] {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports the features the function is compiled for; every vector
+        // is as long as `a` (checked by the caller, `many_rows`).
+        return unsafe { dots_many_avx2(a, xs) };
+    }
+    std::array::from_fn(|v| dot_body(a, xs[v]))
+}
+
+/// [`dot_body`]'s sixteen lanes for `V` vectors at once, each chunk of `a` loaded once; the
+/// lanes are summed in `dot_body`'s order, so each result is the same to the bit.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dots_many_avx2<const V: usize>(a: &[f32], xs: &[&[f32]; V]) -> [f32; V] {
+    use std::arch::x86_64::*;
+    let n = a.len();
+    let body = n - n % 16;
+    let mut acc = [[_mm256_setzero_ps(); 2]; V];
+    let mut i = 0;
+    while i < body {
+        // SAFETY: i + 16 <= body <= n, and every vector is n long (the caller's contract).
+        unsafe {
+            let (w0, w1) = (_mm256_loadu_ps(a.as_ptr().add(i)), _mm256_loadu_ps(a.as_ptr().add(i + 8)));
+            for v in 0..V {
+                let x = xs[v].as_ptr().add(i);
+                acc[v][0] = _mm256_fmadd_ps(w0, _mm256_loadu_ps(x), acc[v][0]);
+                acc[v][1] = _mm256_fmadd_ps(w1, _mm256_loadu_ps(x.add(8)), acc[v][1]);
+            }
+        }
+        i += 16;
+    }
+    std::array::from_fn(|v| {
+        let mut lanes = [0.0f32; 16];
+        // SAFETY: `lanes` holds sixteen values.
+        unsafe {
+            _mm256_storeu_ps(lanes.as_mut_ptr(), acc[v][0]);
+            _mm256_storeu_ps(lanes.as_mut_ptr().add(8), acc[v][1]);
+        }
+        let tail: f32 = a[body..].iter().zip(&xs[v][body..]).map(|(x, y)| x * y).sum();
+        lanes.iter().sum::<f32>() + tail
+    })
+}
+
 /// Dot product with AVX2/FMA where the CPU has them.
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     #[cfg(target_arch = "x86_64")]
@@ -695,4 +889,25 @@ fn dot_body(a: &[f32], b: &[f32]) -> f32 {
 /// Mean of each `n`-long channel.
 pub fn channel_means(x: &[f32], n: usize) -> Vec<f32> {
     x.chunks_exact(n).map(|c| c.iter().sum::<f32>() / n as f32).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn matvec_many_equals_matvec_for_each_vector() {
+        // Rows of 37: two chunks of sixteen and a tail.
+        let (rows, n) = (9, 37);
+        let w: Vec<f32> = (0..rows * n).map(|i| ((i * 31) % 23) as f32 / 7.0 - 1.5).collect();
+        let b: Vec<f32> = (0..rows).map(|i| i as f32 * 0.25).collect();
+        let xs: Vec<Vec<f32>> =
+            (0..6).map(|k| (0..n).map(|i| ((i + 3 * k) % 11) as f32 / 5.0 - 1.0).collect()).collect();
+        let refs: Vec<&[f32]> = xs.iter().map(Vec::as_slice).collect();
+        let many = matvec_many(&w, Some(&b), &refs, rows);
+        assert_eq!(many.len(), 6);
+        for (got, x) in many.iter().zip(&xs) {
+            assert_eq!(got, &matvec(&w, Some(&b), x, rows));
+        }
+    }
 }

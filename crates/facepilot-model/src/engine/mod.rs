@@ -23,7 +23,7 @@ use crate::gba::Gba;
 use crate::ghost::{GhostBottleneck, GhostModule};
 use crate::infer::values;
 use head::ClipHead;
-use kernels::{Conv, channel_means, matvec_on};
+use kernels::{Conv, MANY, channel_means, matvec_many, matvec_on};
 use pool::SpinPool;
 use std::sync::Arc;
 
@@ -89,11 +89,32 @@ impl Se {
         let mut r = matvec_on(&self.reduce_w, Some(&self.reduce_b), &pooled, self.rd, pool);
         kernels::relu(&mut r);
         let e = matvec_on(&self.expand_w, Some(&self.expand_b), &r, self.chs, pool);
+        Self::scale(x, n, &e);
+    }
+
+    /// [`Se::run`] on several frames' maps, each weight read once for all of them.
+    fn run_many(&self, xs: &mut [Vec<f32>], n: usize) {
+        let pooled: Vec<Vec<f32>> = xs.iter().map(|x| channel_means(x, n)).collect();
+        let mut r = matvec_many(&self.reduce_w, Some(&self.reduce_b), &slices(&pooled), self.rd);
+        r.iter_mut().for_each(|r| kernels::relu(r));
+        let e = matvec_many(&self.expand_w, Some(&self.expand_b), &slices(&r), self.chs);
+        for (x, e) in xs.iter_mut().zip(&e) {
+            Self::scale(x, n, e);
+        }
+    }
+
+    /// Each channel times `relu6(e + 3) / 6`.
+    fn scale(x: &mut [f32], n: usize, e: &[f32]) {
         for (plane, v) in x.chunks_exact_mut(n).zip(e) {
             let g = (v + 3.0).clamp(0.0, 6.0) / 6.0;
             plane.iter_mut().for_each(|p| *p *= g);
         }
     }
+}
+
+/// Borrowed views of owned vectors.
+fn slices(v: &[Vec<f32>]) -> Vec<&[f32]> {
+    v.iter().map(Vec::as_slice).collect()
 }
 
 #[derive(Debug, Clone)]
@@ -127,6 +148,30 @@ impl Block {
     }
 
     fn run(&self, x: &[f32], h: usize, w: usize, pool: Option<&SpinPool>) -> (Vec<f32>, usize, usize) {
+        let (mut y, hh, ww) = self.front(x, h, w, pool);
+        if let Some(se) = &self.se {
+            se.run(&mut y, hh * ww, pool);
+        }
+        (self.back(x, y, h, w, pool), hh, ww)
+    }
+
+    /// [`Block::run`] on several frames in step, so that the squeeze-excite weights are read
+    /// once for all of them (each frame's result is the same as alone).
+    fn run_many(&self, xs: &[Vec<f32>], h: usize, w: usize) -> (Vec<Vec<f32>>, usize, usize) {
+        let (mut ys, mut hh, mut ww) = (Vec::with_capacity(xs.len()), h, w);
+        for x in xs {
+            let y;
+            (y, hh, ww) = self.front(x, h, w, None);
+            ys.push(y);
+        }
+        if let Some(se) = &self.se {
+            se.run_many(&mut ys, hh * ww);
+        }
+        (xs.iter().zip(ys).map(|(x, y)| self.back(x, y, h, w, None)).collect(), hh, ww)
+    }
+
+    /// The first ghost module and the strided depthwise convolution: `(y, h', w')`.
+    fn front(&self, x: &[f32], h: usize, w: usize, pool: Option<&SpinPool>) -> (Vec<f32>, usize, usize) {
         let mut y = self.ghost1.run(x, h, w, pool);
         let (mut hh, mut ww) = (h, w);
         if let Some(dw) = &self.conv_dw {
@@ -136,9 +181,12 @@ impl Block {
             buffers::give(std::mem::replace(&mut y, z));
             (hh, ww) = (ho, wo);
         }
-        if let Some(se) = &self.se {
-            se.run(&mut y, hh * ww, pool);
-        }
+        (y, hh, ww)
+    }
+
+    /// The second ghost module on `y` (after the squeeze-excite), plus the shortcut of `x`.
+    fn back(&self, x: &[f32], y: Vec<f32>, h: usize, w: usize, pool: Option<&SpinPool>) -> Vec<f32> {
+        let (hh, ww) = self.conv_dw.as_ref().map_or((h, w), |dw| (dw.out_size(h), dw.out_size(w)));
         let mut out = self.ghost2.run(&y, hh, ww, pool);
         buffers::give(y);
         match &self.shortcut {
@@ -154,7 +202,7 @@ impl Block {
                 buffers::give(r);
             }
         }
-        (out, hh, ww)
+        out
     }
 }
 
@@ -233,26 +281,68 @@ impl FrameEngine {
 
     fn frame_with(&self, frame: &[f32], s: usize, pool: Option<&SpinPool>) -> Vec<f32> {
         let (f, h, w) = self.feature_map_with(frame, s, pool);
-        let n = h * w;
-        // Spatial attention a = sigmoid(w·f + b) per pixel, then mean over pixels of f·a.
+        let pooled = self.attend(&f, h * w);
+        matvec_on(&self.proj_w, Some(&self.proj_b), &pooled, self.proj_dim, pool)
+    }
+
+    /// Spatial attention a = sigmoid(w·f + b) per pixel, then the mean over pixels of f·a.
+    fn attend(&self, f: &[f32], n: usize) -> Vec<f32> {
         let mut a = vec![self.spatial_b; n];
         for (plane, &wc) in f.chunks_exact(n).zip(&self.spatial_w) {
             a.iter_mut().zip(plane).for_each(|(acc, v)| *acc += wc * v);
         }
         a.iter_mut().for_each(|v| *v = 1.0 / (1.0 + (-*v).exp()));
-        let pooled: Vec<f32> =
-            f.chunks_exact(n).map(|plane| plane.iter().zip(&a).map(|(v, w)| v * w).sum::<f32>() / n as f32).collect();
-        matvec_on(&self.proj_w, Some(&self.proj_b), &pooled, self.proj_dim, pool)
+        f.chunks_exact(n).map(|plane| plane.iter().zip(&a).map(|(v, w)| v * w).sum::<f32>() / n as f32).collect()
     }
 
-    /// Features of `n` frames `[n, 3, s, s]` → `[n · proj_dim]`; frames run in parallel,
-    /// a single frame splits its larger layers over the threads instead.
+    /// Features of a few `[3, s, s]` frames run in step on the calling thread (the views of one
+    /// frame, a thread's share of a clip): each block's squeeze-excite and the projection read
+    /// their weights once for all of them. The same values as [`FrameEngine::frame`] gives each
+    /// frame alone, to the bit.
+    pub fn frames_in_step(&self, frames: &[&[f32]], s: usize) -> Vec<Vec<f32>> {
+        let (h, w) = (self.stem.out_size(s), self.stem.out_size(s));
+        let mut xs: Vec<Vec<f32>> = frames
+            .iter()
+            .map(|frame| {
+                let mut x = buffers::take(self.stem.cout * h * w);
+                self.stem.run(frame, s, s, &mut x, None);
+                x
+            })
+            .collect();
+        let (mut hh, mut ww) = (h, w);
+        for b in &self.blocks {
+            let ys;
+            (ys, hh, ww) = b.run_many(&xs, hh, ww);
+            xs.into_iter().for_each(buffers::give);
+            xs = ys;
+        }
+        let n = hh * ww;
+        let mut f = buffers::take(self.head.cout * n);
+        let pooled: Vec<Vec<f32>> = xs
+            .into_iter()
+            .map(|x| {
+                self.head.run(&x, hh, ww, &mut f, None);
+                buffers::give(x);
+                self.attend(&f, n)
+            })
+            .collect();
+        buffers::give(f);
+        matvec_many(&self.proj_w, Some(&self.proj_b), &slices(&pooled), self.proj_dim)
+    }
+
+    /// Features of `n` frames `[n, 3, s, s]` → `[n · proj_dim]`. Frames run in parallel, in
+    /// groups of up to [`MANY`] per thread that run in step; a single frame splits its larger
+    /// layers over the threads instead.
     pub fn frames(&self, frames: &[f32], n: usize, s: usize) -> Vec<f32> {
         let per = 3 * s * s;
         if n == 1 {
             return self.frame(&frames[..per], s);
         }
-        frames.par_chunks_exact(per).take(n).flat_map_iter(|f| self.frame_with(f, s, None)).collect()
+        let group = n.div_ceil(rayon::current_num_threads()).clamp(1, MANY);
+        frames[..(n * per).min(frames.len())]
+            .par_chunks(group * per)
+            .flat_map_iter(|g| self.frames_in_step(&g.chunks_exact(per).collect::<Vec<_>>(), s).into_iter().flatten())
+            .collect()
     }
 
     /// [`Gba::frame_features`] on tensors: `[N, 3, S, S]` → `[N, P]`.
@@ -299,5 +389,25 @@ impl FastGba {
     pub fn classify(&self, features: &[f32], b: usize) -> Vec<f32> {
         let per = features.len() / b.max(1);
         features.chunks_exact(per.max(1)).take(b).flat_map(|w| self.head.classify(w)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::GbaConfig;
+    use crate::infer::cpu;
+
+    #[test]
+    fn frames_run_in_step_give_each_frame_its_own_features_to_the_bit() {
+        let net = Gba::new(&GbaConfig::new().with_width(0.5), &cpu()).expect("config");
+        let engine = FrameEngine::new(&net);
+        let s = 48;
+        for n in [2usize, 5, 9] {
+            let frames: Vec<f32> = (0..n * 3 * s * s).map(|i| ((i * 7919) % 255) as f32 / 128.0 - 1.0).collect();
+            let batch = engine.frames(&frames, n, s);
+            let alone: Vec<f32> = frames.chunks_exact(3 * s * s).flat_map(|f| engine.frame(f, s)).collect();
+            assert_eq!(batch, alone, "{n} frames");
+        }
     }
 }

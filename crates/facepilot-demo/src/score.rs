@@ -26,6 +26,10 @@ pub struct Summary {
     pub missed: usize,
     /// Performed gestures that gave another gesture's command.
     pub wrong: usize,
+    /// Performed gestures whose command was sent after their window, having waited for its
+    /// confirmation (`[supersede]`: a short left blink), and counted for them by the frame whose
+    /// votes decided it; by the sending frame, each would be a miss and a false command.
+    pub sent_after_window: usize,
     /// Commands the robot refused by its rules (counted as executed: the robot ran them).
     pub refused: usize,
     /// Face-lost `STOP`s.
@@ -63,20 +67,25 @@ pub fn summarise(log: &SessionLog, performances: Option<&[Performance]>) -> Summ
     let mut used = vec![false; gesture_sent.len()];
     let mut confusion: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
     let mut timeline = Vec::new();
-    let (mut executed, mut missed, mut wrong) = (0, 0, 0);
+    let (mut executed, mut missed, mut wrong, mut sent_after_window) = (0, 0, 0, 0);
     let mut apex_ms = Vec::new();
     let perf = performances.unwrap_or(&[]);
     for p in perf {
         let name = facepilot_gestures::gesture_name(p.class).unwrap_or("unknown").to_string();
-        // The first command fired from the gesture's onset to 400 ms after its end.
+        // The first command decided from the gesture's onset to 400 ms after its end; decided on
+        // the frame whose votes fired it, so that one that waited for its confirmation is still
+        // the gesture's own.
         let (lo, hi) = (p.timing.onset - 2.0, p.end() + 12.0);
         let hit = gesture_sent
             .iter()
             .enumerate()
-            .find(|(i, s)| !used[*i] && (s.frame as f32) >= lo && (s.frame as f32) <= hi);
+            .find(|(i, s)| !used[*i] && (s.voted_frame as f32) >= lo && (s.voted_frame as f32) <= hi);
         let gave = match hit {
             Some((i, s)) => {
                 used[i] = true;
+                if s.frame as f32 > hi {
+                    sent_after_window += 1;
+                }
                 let g = s.gesture.clone().unwrap_or_default();
                 if g == name {
                     if let Some(a) = log.acks.get(&s.seq) {
@@ -118,6 +127,7 @@ pub fn summarise(log: &SessionLog, performances: Option<&[Performance]>) -> Summ
         false_by_gesture,
         missed,
         wrong,
+        sent_after_window,
         refused: log.acks.values().filter(|a| a.refused).count(),
         face_lost_stops: log.face_lost,
         fps: if log.wall_s > 0.0 { log.frame_times.len() as f64 / log.wall_s } else { 0.0 },
@@ -152,6 +162,12 @@ impl Summary {
             self.false_commands,
             self.face_lost_stops
         ));
+        if self.sent_after_window > 0 {
+            s.push_str(&format!(
+                "{} of them sent after the gesture's window, having waited for their confirmation\n",
+                self.sent_after_window
+            ));
+        }
         if !self.false_by_gesture.is_empty() {
             let cells: Vec<String> = self.false_by_gesture.iter().map(|(g, n)| format!("{g} ×{n}")).collect();
             s.push_str(&format!("false commands by gesture: {}\n", cells.join(", ")));
@@ -203,6 +219,7 @@ mod tests {
             gesture: Some(g.into()),
             command: Command::Forward,
             frame,
+            voted_frame: frame,
             captured_at_us: frame * 33_333,
             sent_at_us: frame * 33_333 + 2_000,
         };
@@ -222,6 +239,38 @@ mod tests {
         assert_eq!(s.apex_to_executed_ms.unwrap().p50, 0.0);
         assert_eq!(s.detection_delay_ms.unwrap().p50, 2.0);
         assert!((s.fps - 30.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_gesture_that_waited_for_its_confirmation_is_matched_by_the_frame_that_decided_it() {
+        // A short left blink (frames 30–36): its votes decide it at frame 36, within the window
+        // (its end + 12 = 48), but it waits 400 ms for a wink and is sent at frame 49.
+        let perf = vec![Performance {
+            class: 4,
+            timing: Timing { onset: 30.0, rise: 2.0, hold: 2.0, fall: 2.0, intensity: 1.0 },
+        }];
+        let blink = |frame, voted_frame| Sent {
+            seq: 1,
+            gesture: Some("blink_left".into()),
+            command: Command::TurnLeft,
+            frame,
+            voted_frame,
+            captured_at_us: frame * 33_333,
+            sent_at_us: frame * 33_333 + 2_000,
+        };
+        let mut log = SessionLog {
+            sent: vec![blink(49, 36)],
+            frame_times: (0..100).map(|i| i * 33_333).collect(),
+            wall_s: 100.0 / 30.0,
+            ..Default::default()
+        };
+        log.acks.insert(1, Acked { executed_at_us: 50 * 33_333, round_trip_us: 400, refused: false });
+        let s = summarise(&log, Some(&perf));
+        assert_eq!((s.executed_ratio, s.missed, s.false_commands, s.sent_after_window), (1.0, 0, 0, 1));
+        // Decided after the window too, it is the blink's miss and a false command.
+        log.sent = vec![blink(62, 49)];
+        let s = summarise(&log, Some(&perf));
+        assert_eq!((s.executed_ratio, s.missed, s.false_commands, s.sent_after_window), (0.0, 1, 1, 0));
     }
 
     #[test]

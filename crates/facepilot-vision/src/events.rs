@@ -25,6 +25,9 @@ pub enum Event {
         captured_at_us: u64,
         /// The firing frame's number.
         frame: u64,
+        /// The frame whose votes decided it: the firing frame, or, for a gesture that waited
+        /// for its confirmation (`[supersede]`), the frame it began to wait on.
+        voted_frame: u64,
     },
     /// No face for the profile's `face_lost_ms`: the robot must stop.
     FaceLost {
@@ -65,8 +68,9 @@ pub struct EventEngine {
     /// Per class, the class whose start looks like it (profile `[supersede]`).
     superseded_by: Vec<Option<usize>>,
     confirm_us: u64,
-    /// A gesture waiting for its confirmation: class, probability, when it is due.
-    pending: Option<(usize, f32, u64)>,
+    /// A gesture waiting for its confirmation: class, probability, when it is due, the frame
+    /// its votes decided it on.
+    pending: Option<(usize, f32, u64, u64)>,
 }
 
 impl EventEngine {
@@ -120,10 +124,10 @@ impl EventEngine {
         let mut out = Vec::new();
         // A gesture that waited long enough for the one that supersedes it: decided now, on
         // this frame (so its latency counts the wait).
-        if let Some((g, probability, due)) = self.pending
+        if let Some((g, probability, due, voted_frame)) = self.pending
             && captured_at_us >= due
         {
-            out.push(self.gesture(g, probability, captured_at_us, frame));
+            out.push(self.gesture(g, probability, captured_at_us, frame, voted_frame));
             self.pending = None;
         }
         let top = argmax(probs);
@@ -153,7 +157,7 @@ impl EventEngine {
         self.active = Some(g);
         if fire {
             self.last_fired.insert(g, captured_at_us);
-            if let Some((p, _, _)) = self.pending
+            if let Some((p, _, _, _)) = self.pending
                 && self.superseded_by[p] == Some(g)
             {
                 self.pending = None; // it was the start of this one
@@ -165,22 +169,23 @@ impl EventEngine {
                     // a left blink).
                     let recent = self.last_voted[s].is_some_and(|t| captured_at_us.saturating_sub(t) < self.confirm_us);
                     if !recent {
-                        self.pending = Some((g, probs[g], captured_at_us + self.confirm_us));
+                        self.pending = Some((g, probs[g], captured_at_us + self.confirm_us, frame));
                     }
                 }
-                None => out.push(self.gesture(g, probs[g], captured_at_us, frame)),
+                None => out.push(self.gesture(g, probs[g], captured_at_us, frame, frame)),
             }
         }
         out
     }
 
-    fn gesture(&self, g: usize, probability: f32, captured_at_us: u64, frame: u64) -> Event {
+    fn gesture(&self, g: usize, probability: f32, captured_at_us: u64, frame: u64, voted_frame: u64) -> Event {
         Event::Gesture {
             gesture: self.classes[g].clone(),
             command: self.commands[g],
             probability,
             captured_at_us,
             frame,
+            voted_frame,
         }
     }
 
@@ -229,8 +234,12 @@ mod tests {
         for (i, &(c, p)) in stream.iter().enumerate() {
             let t = i as u64 * 33_333;
             for e in engine.on_probabilities(&probs(c, p), t, i as u64) {
-                if let Event::Gesture { gesture, frame, captured_at_us, .. } = e {
+                if let Event::Gesture { gesture, frame, captured_at_us, voted_frame, .. } = e {
                     assert_eq!(captured_at_us, t);
+                    // Only a gesture that waits for its confirmation was decided earlier.
+                    if gesture != "blink_left" {
+                        assert_eq!(voted_frame, frame, "{gesture}");
+                    }
                     out.push((frame, gesture));
                 }
             }
@@ -335,5 +344,20 @@ mod tests {
         // Voted at frame 7 (3 of 5, at 233 ms), due 400 ms later: the first frame at or after
         // 633 ms is frame 20 at 30 FPS.
         assert_eq!(f[0].0, 20);
+        // It names the frame whose votes decided it, where the wait began: a scorer matches
+        // it to the blink by that frame.
+        let mut e = EventEngine::new(&Profile::default(), &classes());
+        let stream = runs(&[(0, 0.9, 5), (blink, 0.95, 4), (0, 0.9, 20)]);
+        let voted: Vec<u64> = (0..stream.len() as u64)
+            .flat_map(|i| {
+                let (c, p) = stream[i as usize];
+                e.on_probabilities(&probs(c, p), i * 33_333, i)
+            })
+            .filter_map(|ev| match ev {
+                Event::Gesture { voted_frame, .. } => Some(voted_frame),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(voted, [7]);
     }
 }

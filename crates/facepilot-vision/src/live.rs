@@ -64,6 +64,9 @@ pub struct Sent {
     pub command: Command,
     /// The firing frame.
     pub frame: u64,
+    /// The frame whose votes decided it: `frame`, but for a gesture that waited for its
+    /// confirmation (`[supersede]`), the frame its wait began on.
+    pub voted_frame: u64,
     /// Its capture time, µs.
     pub captured_at_us: u64,
     /// When it was handed to the link, µs.
@@ -213,13 +216,13 @@ pub fn run_loop(
         let estop = pressed.then_some(Event::EmergencyStop { captured_at_us: frame.captured_at_us });
         let mut why_stop = "FACE LOST";
         for ev in estop.iter().chain(&out.events) {
-            let (gesture, command, prob) = match ev {
+            let (gesture, command, prob, voted_frame) = match ev {
                 Event::EmergencyStop { .. } => {
                     why_stop = "EMERGENCY STOP";
-                    (None, Command::Stop, 1.0)
+                    (None, Command::Stop, 1.0, frame.index)
                 }
-                Event::Gesture { gesture, command: Some(c), probability, .. } => {
-                    (Some(gesture.clone()), *c, *probability)
+                Event::Gesture { gesture, command: Some(c), probability, voted_frame, .. } => {
+                    (Some(gesture.clone()), *c, *probability, *voted_frame)
                 }
                 Event::Gesture { gesture, command: None, probability, .. } => {
                     if opts.print {
@@ -230,7 +233,7 @@ pub fn run_loop(
                 Event::FaceLost { .. } => {
                     why_stop = "FACE LOST";
                     log.face_lost += 1;
-                    (None, Command::Stop, 1.0)
+                    (None, Command::Stop, 1.0, frame.index)
                 }
                 Event::FaceBack { .. } => {
                     if opts.print {
@@ -259,8 +262,15 @@ pub fn run_loop(
                 };
                 m.lock().on_sent(entry, sent_at_us.saturating_sub(frame.captured_at_us) as f64 / 1e3);
             }
-            let sent =
-                Sent { seq, gesture, command, frame: frame.index, captured_at_us: frame.captured_at_us, sent_at_us };
+            let sent = Sent {
+                seq,
+                gesture,
+                command,
+                frame: frame.index,
+                voted_frame,
+                captured_at_us: frame.captured_at_us,
+                sent_at_us,
+            };
             if let Some(r) = recorder.as_mut() {
                 r.sent(&sent)?;
             }

@@ -7,7 +7,10 @@
 //!   latency from the span's onset);
 //! - a command in a gesture span, for another gesture: **wrong class**;
 //! - a command in a `neutral`, `other` or unlabelled stretch: **unintended** (a false command);
-//! - the face-lost `STOP` is not a gesture's command: it is timed against `none` spans.
+//! - the face-lost `STOP` is not a gesture's command: it is timed against `none` spans;
+//! - a command is placed by the frame whose votes decided it, not by when it was sent: a short
+//!   `blink_left` waits out its confirmation (`[supersede]`) and may be sent after its span,
+//!   but it is that span's command (its latency is still from the onset to the sending).
 
 use facepilot_vision::labels::{Label, Labels, Span};
 use serde::Serialize;
@@ -31,8 +34,11 @@ pub struct FrameRecord {
 pub enum EventRecord {
     /// A gesture that sent a command.
     Command {
-        /// Time, s.
+        /// Time it was sent, s.
         t_s: f64,
+        /// Time of the frame whose votes decided it, s (`t_s` unless it waited for a
+        /// confirmation).
+        voted_s: f64,
         /// The gesture.
         gesture: String,
         /// The command's name.
@@ -137,8 +143,8 @@ pub fn score(labels: &Labels, frames: &[FrameRecord], events: &[EventRecord]) ->
     let mut commands = Vec::new();
     let mut first_right: Vec<Option<f64>> = vec![None; labels.spans.len()];
     for e in events {
-        let EventRecord::Command { t_s, gesture, command } = e else { continue };
-        let span = span_for(labels, *t_s);
+        let EventRecord::Command { t_s, voted_s, gesture, command } = e else { continue };
+        let span = span_for(labels, *voted_s);
         let label = span.map_or("unlabelled".to_string(), |i| labels.spans[i].label.to_string());
         let verdict = match span.map(|i| (i, &labels.spans[i])) {
             Some((i, s)) if is_gesture(&s.label) && s.label == Label::Class(gesture.clone()) => {
@@ -277,7 +283,7 @@ mod tests {
     }
 
     fn cmd(t_s: f64, gesture: &str) -> EventRecord {
-        EventRecord::Command { t_s, gesture: gesture.into(), command: "X".into() }
+        EventRecord::Command { t_s, voted_s: t_s, gesture: gesture.into(), command: "X".into() }
     }
 
     #[test]
@@ -307,6 +313,20 @@ mod tests {
         assert_eq!(s.spans[2].top_right, 60);
         assert_eq!(s.spans[1].top_right, 0, "on `other`, the right top class is neutral");
         assert!(s.text().contains("STOP after 300 ms"), "{}", s.text());
+    }
+
+    #[test]
+    fn a_command_counts_for_the_span_whose_frames_decided_it() {
+        let frames: Vec<FrameRecord> =
+            (0..210).map(|i| FrameRecord { t_s: i as f64 / 30.0, face: true, top: None }).collect();
+        // Decided at 5.9 s in the smile, sent at 6.4 s (after its confirmation wait): right,
+        // its latency to the sending; decided at 6.4 s: after the span and its slack.
+        let late = |voted_s| EventRecord::Command { t_s: 6.4, voted_s, gesture: "smile".into(), command: "X".into() };
+        let s = score(&labels(), &frames, &[late(5.9)]);
+        assert_eq!((s.right, s.unintended), (1, 0), "{}", s.text());
+        assert!((s.spans[2].latency_s.unwrap() - 2.4).abs() < 1e-9);
+        let s = score(&labels(), &frames, &[late(6.4)]);
+        assert_eq!((s.right, s.unintended, s.gesture_spans_hit), (0, 1, 0), "{}", s.text());
     }
 
     #[test]

@@ -18,6 +18,14 @@ pub const NEUTRAL_STEP: usize = 20;
 /// Every this many neutral clips, one is held out.
 pub const NEUTRAL_HOLDOUT_EVERY: usize = 5;
 
+/// The time-stretched copies of each gesture clip: source frames per clip frame, slower than
+/// recorded (the gesture lasts longer). Three repetitions show a gesture at three lengths only;
+/// a short blink and a held wink are told apart by the wink's raised cheek, not by how long the
+/// eye stays shut, so the model must see a blink held longer too. Faster copies (1.25×, 1.5×)
+/// were tried as well: one face's rest then fired `puff_cheeks` 41 times in ten minutes
+/// (`docs/enroll.md`).
+pub const STRETCHES: [f32; 2] = [0.6, 0.8];
+
 /// A personal clip and whether it is held out.
 #[derive(Debug, Clone)]
 pub struct Cut {
@@ -27,6 +35,9 @@ pub struct Cut {
     pub held_out: bool,
     /// The repetition of its gesture (0-based), `None` for neutral clips.
     pub rep: Option<usize>,
+    /// A time-stretched copy of the repetition's clip ([`STRETCHES`]): trained on, never
+    /// validated on.
+    pub stretched: bool,
 }
 
 /// Why a session cannot be cut into clips.
@@ -76,6 +87,37 @@ fn clip_at(crops: &[Option<Vec<u8>>], start: usize, label: usize, id: String, ap
         })
         .collect();
     Some(Clip { label, clip_id: id, subject: Some("user".into()), condition: None, apex, active: None, frames })
+}
+
+/// A clip of [`CLIP_FRAMES`] frames centred on `apex`, played at `rate` source frames per
+/// frame (a frame without a face filled by its nearest neighbour with one); `None` when the
+/// stretch has no face at all.
+fn stretched_at(crops: &[Option<Vec<u8>>], apex: usize, rate: f32, label: usize, id: String) -> Option<Clip> {
+    let mid = CLIP_FRAMES / 2;
+    let last = crops.len().checked_sub(1)?;
+    let source: Vec<usize> = (0..CLIP_FRAMES)
+        .map(|j| (apex as f32 + (j as f32 - mid as f32) * rate).round().clamp(0.0, last as f32) as usize)
+        .collect();
+    let have: Vec<usize> = (source[0]..=source[CLIP_FRAMES - 1]).filter(|&i| crops[i].is_some()).collect();
+    if have.is_empty() {
+        return None;
+    }
+    let frames = source
+        .iter()
+        .map(|&i| {
+            let j = *have.iter().min_by_key(|&&j| j.abs_diff(i)).unwrap_or(&i);
+            crops[j].clone().unwrap_or_default()
+        })
+        .collect();
+    Some(Clip {
+        label,
+        clip_id: id,
+        subject: Some("user".into()),
+        condition: None,
+        apex: Some(mid as f32),
+        active: None,
+        frames,
+    })
 }
 
 /// The frame of `lo..hi` (with a face) whose features are farthest from `rest`, after a
@@ -175,6 +217,7 @@ pub fn cut(
                         clip,
                         held_out: neutral_clips % NEUTRAL_HOLDOUT_EVERY == NEUTRAL_HOLDOUT_EVERY - 1,
                         rep: None,
+                        stretched: false,
                     });
                     neutral_clips += 1;
                 }
@@ -186,8 +229,13 @@ pub fn cut(
         let start = apex.saturating_sub(CLIP_FRAMES / 2).min(crops.len().saturating_sub(CLIP_FRAMES));
         let rep = reps_of.entry(name.to_string()).or_default();
         let id = format!("{name}_{}", *rep + 1);
-        if let Some(clip) = clip_at(crops, start, label, id, Some((apex - start) as f32)) {
-            out.push(Cut { clip, held_out: false, rep: Some(*rep) });
+        if let Some(clip) = clip_at(crops, start, label, id.clone(), Some((apex - start) as f32)) {
+            out.push(Cut { clip, held_out: false, rep: Some(*rep), stretched: false });
+            for rate in STRETCHES {
+                if let Some(clip) = stretched_at(crops, apex, rate, label, format!("{id}_x{rate}")) {
+                    out.push(Cut { clip, held_out: false, rep: Some(*rep), stretched: true });
+                }
+            }
             *rep += 1;
         }
     }
@@ -202,4 +250,36 @@ pub fn cut(
         return Err(CutError::NoFaces);
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Crops whose one byte is their frame index; `None` where listed.
+    fn crops(n: usize, faceless: &[usize]) -> Vec<Option<Vec<u8>>> {
+        (0..n).map(|i| (!faceless.contains(&i)).then(|| vec![i as u8])).collect()
+    }
+
+    #[test]
+    fn a_stretched_clip_plays_around_the_apex_at_its_rate() {
+        let c = crops(100, &[]);
+        let slow = stretched_at(&c, 50, 0.5, 3, "x".into()).expect("faces");
+        let fast = stretched_at(&c, 50, 1.5, 3, "x".into()).expect("faces");
+        let at = |clip: &Clip, j: usize| clip.frames[j][0] as usize;
+        assert_eq!((slow.frames.len(), slow.apex, slow.label), (CLIP_FRAMES, Some(12.0), 3));
+        assert_eq!((at(&slow, 12), at(&fast, 12)), (50, 50), "the apex stays in the middle");
+        assert_eq!((at(&slow, 0), at(&slow, 23)), (44, 56), "half speed: 12 source frames");
+        assert_eq!((at(&fast, 0), at(&fast, 23)), (32, 67), "1.5×: 35 source frames");
+    }
+
+    #[test]
+    fn a_stretched_clip_fills_faceless_frames_and_stays_inside_the_recording() {
+        let c = crops(20, &[10, 11]);
+        let clip = stretched_at(&c, 10, 1.5, 0, "x".into()).expect("faces");
+        let at = |j: usize| clip.frames[j][0] as usize;
+        assert!(at(12) == 9 || at(12) == 12, "the apex frame had no face: its nearest with one, got {}", at(12));
+        assert_eq!((at(0), at(23)), (0, 19), "clamped to the recording");
+        assert!(stretched_at(&crops(20, &(0..20).collect::<Vec<_>>()), 10, 1.0, 0, "x".into()).is_none());
+    }
 }

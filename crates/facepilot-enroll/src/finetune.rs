@@ -47,6 +47,9 @@ pub struct EnrollOptions {
     pub seed: u64,
     /// Custom classes the base model does not know, added after its own (the labels teach them).
     pub new_classes: Vec<String>,
+    /// Train on time-stretched copies of each gesture clip too ([`crate::cut::STRETCHES`]): each
+    /// takes one of the clip's `gesture_repeat` places in an epoch.
+    pub stretch: bool,
 }
 
 impl Default for EnrollOptions {
@@ -59,6 +62,7 @@ impl Default for EnrollOptions {
             gesture_repeat: 6,
             seed: 0,
             new_classes: Vec::new(),
+            stretch: true,
         }
     }
 }
@@ -141,7 +145,10 @@ pub fn enroll_model(
     }
     let mut classes = base_config.classes();
     classes.extend(opts.new_classes.iter().cloned());
-    let cuts = cut(crops, size, labels, &classes, &base_net)?;
+    let mut cuts = cut(crops, size, labels, &classes, &base_net)?;
+    if !opts.stretch {
+        cuts.retain(|c| !c.stretched);
+    }
     let sampling = Sampling { frames: base_config.frames, stride: base_config.frame_stride };
     // A custom class: the base network widened by a classifier row per new class, imprinted
     // from the class's own training clips.
@@ -152,8 +159,11 @@ pub fn enroll_model(
         let k = base_config.num_classes;
         let rows: Vec<(Vec<f32>, f32)> = (0..opts.new_classes.len())
             .map(|j| {
-                let mine: Vec<&Clip> =
-                    cuts.iter().filter(|c| c.clip.label == k + j && !c.held_out).map(|c| &c.clip).collect();
+                let mine: Vec<&Clip> = cuts
+                    .iter()
+                    .filter(|c| c.clip.label == k + j && !c.held_out && !c.stretched)
+                    .map(|c| &c.clip)
+                    .collect();
                 imprint(&base_net, &mine, sampling, size).ok_or_else(|| {
                     EnrollError::Session(format!("no clip of the new class {:?} to learn it from", opts.new_classes[j]))
                 })
@@ -164,10 +174,10 @@ pub fn enroll_model(
     };
     let base = if opts.new_classes.is_empty() { base.to_path_buf() } else { widened.clone() };
     let mut personal_clips = std::collections::BTreeMap::new();
-    for c in &cuts {
+    for c in cuts.iter().filter(|c| !c.stretched) {
         *personal_clips.entry(classes[c.clip.label].clone()).or_insert(0) += 1;
     }
-    let gestures = cuts.iter().filter(|c| c.rep.is_some()).count();
+    let gestures = cuts.iter().filter(|c| c.rep.is_some() && !c.stretched).count();
     if gestures == 0 {
         return Err(EnrollError::Session("no gesture span with a face: nothing to enrol".into()));
     }
@@ -177,16 +187,23 @@ pub fn enroll_model(
     let (mut train, mut val) = (Vec::new(), Vec::new());
     // The held-out clips as training would take them, for the last epoch (below).
     let (mut held_out_train, mut gesture_held_out) = (Vec::new(), false);
-    for Cut { clip, held_out, rep } in cuts {
+    // A repetition's stretched copies take one of its places each; the clip as recorded the rest.
+    let copies = cuts.iter().filter(|c| c.stretched).count() / gestures.max(1);
+    for Cut { clip, held_out, rep, stretched } in cuts {
         let i = set.clips.len();
         set.clips.push(clip);
-        let times = if rep.is_some() { opts.gesture_repeat.max(1) } else { 1 };
-        if held_out {
-            val.push(i);
-            held_out_train.extend(std::iter::repeat_n(i, times));
-            gesture_held_out |= rep.is_some();
-        } else {
-            train.extend(std::iter::repeat_n(i, times));
+        let times = match (rep, stretched) {
+            (None, _) | (_, true) => 1,
+            (Some(_), false) => opts.gesture_repeat.saturating_sub(copies).max(1),
+        };
+        match (held_out, stretched) {
+            (true, false) => {
+                val.push(i);
+                held_out_train.extend(std::iter::repeat_n(i, times));
+                gesture_held_out |= rep.is_some();
+            }
+            (true, true) => held_out_train.extend(std::iter::repeat_n(i, times)),
+            (false, _) => train.extend(std::iter::repeat_n(i, times)),
         }
     }
     // Without a held-out repetition (one rep per gesture) early stopping watches the training clips.

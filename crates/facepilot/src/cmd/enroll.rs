@@ -68,6 +68,10 @@ pub struct EnrollArgs {
     /// Times each personal gesture clip is repeated in an epoch (they are few beside the neutral ones).
     #[arg(long, default_value_t = 6)]
     gesture_repeat: usize,
+    /// Train on copies of each gesture clip played slower too (0.6× and 0.8×), so that a gesture
+    /// is not told from another by how long it lasts (false: the clips as recorded).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    stretch: bool,
     /// Seed of the synthetic actor's behaviour, replay and training.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -160,6 +164,7 @@ fn enroll(a: EnrollArgs, gui: Option<super::window::Ready>) -> Result<()> {
         lr: a.lr,
         replay_subjects: a.replay_subjects,
         gesture_repeat: a.gesture_repeat,
+        stretch: a.stretch,
         seed: a.seed,
         new_classes,
         ..EnrollOptions::default()

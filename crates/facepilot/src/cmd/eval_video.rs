@@ -72,10 +72,13 @@ pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
         None => None,
     };
     let (mut frames, mut events, mut first) = (Vec::new(), Vec::new(), None);
+    // Each frame's time by its index, to place a command by the frame that decided it.
+    let mut time_of = std::collections::HashMap::new();
     while let Some(f) = source.next_frame()? {
         let mut out = pipeline.process(&f);
         pipeline.frame_done(&f, &mut out);
         let t_s = f.captured_at_us.saturating_sub(*first.get_or_insert(f.captured_at_us)) as f64 / 1e6;
+        time_of.insert(f.index, t_s);
         if let Some(t) = trace.as_mut() {
             t.write(&f, &out)?;
         }
@@ -90,8 +93,14 @@ pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
         frames.push(FrameRecord { t_s, face: out.face.is_some(), top });
         for e in &out.events {
             match e {
-                Event::Gesture { gesture, command: Some(c), .. } => {
-                    events.push(EventRecord::Command { t_s, gesture: gesture.clone(), command: c.to_string() });
+                Event::Gesture { gesture, command: Some(c), voted_frame, .. } => {
+                    let voted_s = time_of.get(voted_frame).copied().unwrap_or(t_s);
+                    events.push(EventRecord::Command {
+                        t_s,
+                        voted_s,
+                        gesture: gesture.clone(),
+                        command: c.to_string(),
+                    });
                 }
                 Event::FaceLost { .. } => events.push(EventRecord::FaceLost { t_s }),
                 _ => {}

@@ -18,13 +18,13 @@ pub const NEUTRAL_STEP: usize = 20;
 /// Every this many neutral clips, one is held out.
 pub const NEUTRAL_HOLDOUT_EVERY: usize = 5;
 
-/// The time-stretched copies of each gesture clip: source frames per clip frame, slower than
-/// recorded (the gesture lasts longer). Three repetitions show a gesture at three lengths only;
-/// a short blink and a held wink are told apart by the wink's raised cheek, not by how long the
-/// eye stays shut, so the model must see a blink held longer too. Faster copies (1.25×, 1.5×)
-/// were tried as well: one face's rest then fired `puff_cheeks` 41 times in ten minutes
+/// The time-stretched copies of each gesture clip: source frames per clip frame (below 1: slower
+/// than recorded, the gesture lasts longer; above: faster). Three repetitions show a gesture at
+/// three lengths only; a short blink and a held wink are told apart by the wink's raised cheek,
+/// not by how long the eye stays shut, so the model must see a blink held longer too. The
+/// slower copies alone were tried as well: one face's puff then went unread on the course
 /// (`docs/enroll.md`).
-pub const STRETCHES: [f32; 2] = [0.6, 0.8];
+pub const STRETCHES: [f32; 4] = [0.6, 0.8, 1.25, 1.5];
 
 /// A personal clip and whether it is held out.
 #[derive(Debug, Clone)]

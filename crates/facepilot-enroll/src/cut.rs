@@ -21,10 +21,10 @@ pub const NEUTRAL_HOLDOUT_EVERY: usize = 5;
 /// The time-stretched copies of each gesture clip: source frames per clip frame (below 1: slower
 /// than recorded, the gesture lasts longer; above: faster). Three repetitions show a gesture at
 /// three lengths only; a short blink and a held wink are told apart by the wink's raised cheek,
-/// not by how long the eye stays shut, so the model must see a blink held longer too. The
-/// slower copies alone were tried as well: one face's puff then went unread on the course
-/// (`docs/enroll.md`).
-pub const STRETCHES: [f32; 4] = [0.6, 0.8, 1.25, 1.5];
+/// not by how long the eye stays shut, so the model must see a blink held longer too. Measured
+/// beside it (`docs/enroll.md`): the slower two alone lost one face's puff on the course, a
+/// 1.5× copy more made another face's rest fire `puff_cheeks`.
+pub const STRETCHES: [f32; 3] = [0.6, 0.8, 1.25];
 
 /// A personal clip and whether it is held out.
 #[derive(Debug, Clone)]

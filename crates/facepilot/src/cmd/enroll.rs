@@ -68,9 +68,9 @@ pub struct EnrollArgs {
     /// Times each personal gesture clip is repeated in an epoch (they are few beside the neutral ones).
     #[arg(long, default_value_t = 6)]
     gesture_repeat: usize,
-    /// Train on copies of each gesture clip played slower and faster too (0.6×, 0.8×, 1.25×,
-    /// 1.5×), so that a gesture is not told from another by how long it lasts (false: the clips
-    /// as recorded).
+    /// Train on copies of each gesture clip played slower and faster too (0.6×, 0.8×, 1.25×), so
+    /// that a gesture is not told from another by how long it lasts (false: the clips as
+    /// recorded).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     stretch: bool,
     /// Seed of the synthetic actor's behaviour, replay and training.

@@ -72,33 +72,28 @@ pub(crate) fn taught(label: &Label) -> Option<&str> {
     }
 }
 
-/// A clip of `crops[start..start + CLIP_FRAMES]`, a frame without a face filled by its nearest
-/// neighbour with one; `None` when the stretch has no face at all.
+/// A clip of `crops[start..start + CLIP_FRAMES]`; `None` when the stretch has no face at all.
 fn clip_at(crops: &[Option<Vec<u8>>], start: usize, label: usize, id: String, apex: Option<f32>) -> Option<Clip> {
     let end = (start + CLIP_FRAMES).min(crops.len());
-    let have: Vec<usize> = (start..end).filter(|&i| crops[i].is_some()).collect();
-    if have.is_empty() {
-        return None;
-    }
-    let frames = (start..end)
-        .map(|i| {
-            let j = *have.iter().min_by_key(|&&j| j.abs_diff(i)).unwrap_or(&i);
-            crops[j].clone().unwrap_or_default()
-        })
-        .collect();
-    Some(Clip { label, clip_id: id, subject: Some("user".into()), condition: None, apex, active: None, frames })
+    clip_of(crops, &(start..end).collect::<Vec<_>>(), label, id, apex)
 }
 
 /// A clip of [`CLIP_FRAMES`] frames centred on `apex`, played at `rate` source frames per
-/// frame (a frame without a face filled by its nearest neighbour with one); `None` when the
-/// stretch has no face at all.
+/// frame; `None` when the stretch has no face at all.
 fn stretched_at(crops: &[Option<Vec<u8>>], apex: usize, rate: f32, label: usize, id: String) -> Option<Clip> {
     let mid = CLIP_FRAMES / 2;
     let last = crops.len().checked_sub(1)?;
     let source: Vec<usize> = (0..CLIP_FRAMES)
         .map(|j| (apex as f32 + (j as f32 - mid as f32) * rate).round().clamp(0.0, last as f32) as usize)
         .collect();
-    let have: Vec<usize> = (source[0]..=source[CLIP_FRAMES - 1]).filter(|&i| crops[i].is_some()).collect();
+    clip_of(crops, &source, label, id, Some(mid as f32))
+}
+
+/// A clip of the frames `source` (ascending indices into `crops`), a frame without a face filled
+/// by its nearest neighbour with one between the first and the last; `None` when none has a face.
+fn clip_of(crops: &[Option<Vec<u8>>], source: &[usize], label: usize, id: String, apex: Option<f32>) -> Option<Clip> {
+    let (&first, &last) = (source.first()?, source.last()?);
+    let have: Vec<usize> = (first..=last).filter(|&i| crops[i].is_some()).collect();
     if have.is_empty() {
         return None;
     }
@@ -109,15 +104,7 @@ fn stretched_at(crops: &[Option<Vec<u8>>], apex: usize, rate: f32, label: usize,
             crops[j].clone().unwrap_or_default()
         })
         .collect();
-    Some(Clip {
-        label,
-        clip_id: id,
-        subject: Some("user".into()),
-        condition: None,
-        apex: Some(mid as f32),
-        active: None,
-        frames,
-    })
+    Some(Clip { label, clip_id: id, subject: Some("user".into()), condition: None, apex, active: None, frames })
 }
 
 /// The frame of `lo..hi` (with a face) whose features are farthest from `rest`, after a
@@ -137,13 +124,15 @@ fn apex_of(features: &[Option<Vec<f32>>], rest: &[f32], lo: usize, hi: usize) ->
 }
 
 /// Cuts the session's clips; `classes` are the model's (labels must be among them, `other`
-/// or `none`), `net` gives the per-frame features that find each gesture's apex.
+/// or `none`), `net` gives the per-frame features that find each gesture's apex; each gesture
+/// clip also comes as a copy at each of `stretches`' paces ([`STRETCHES`], or none).
 pub fn cut(
     crops: &[Option<Vec<u8>>],
     size: usize,
     labels: &Labels,
     classes: &[String],
     net: &Gba,
+    stretches: &[f32],
 ) -> Result<Vec<Cut>, CutError> {
     let fps = f64::from(facepilot_data::clip::FPS);
     let end_of_recording_s = crops.len() as f64 / fps;
@@ -231,7 +220,7 @@ pub fn cut(
         let id = format!("{name}_{}", *rep + 1);
         if let Some(clip) = clip_at(crops, start, label, id.clone(), Some((apex - start) as f32)) {
             out.push(Cut { clip, held_out: false, rep: Some(*rep), stretched: false });
-            for rate in STRETCHES {
+            for &rate in stretches {
                 if let Some(clip) = stretched_at(crops, apex, rate, label, format!("{id}_x{rate}")) {
                     out.push(Cut { clip, held_out: false, rep: Some(*rep), stretched: true });
                 }

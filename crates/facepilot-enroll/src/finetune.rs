@@ -15,7 +15,7 @@ use facepilot_vision::labels::{Labels, Span};
 use facepilot_vision::stream::StreamingRecognizer;
 use serde::Serialize;
 
-use crate::cut::{Cut, cut};
+use crate::cut::{Cut, STRETCHES, cut};
 use crate::replay::replay_clips;
 
 /// Steps an epoch takes at least (a short session's clips make only a few batches).
@@ -145,10 +145,8 @@ pub fn enroll_model(
     }
     let mut classes = base_config.classes();
     classes.extend(opts.new_classes.iter().cloned());
-    let mut cuts = cut(crops, size, labels, &classes, &base_net)?;
-    if !opts.stretch {
-        cuts.retain(|c| !c.stretched);
-    }
+    let stretches: &[f32] = if opts.stretch { &STRETCHES } else { &[] };
+    let cuts = cut(crops, size, labels, &classes, &base_net, stretches)?;
     let sampling = Sampling { frames: base_config.frames, stride: base_config.frame_stride };
     // A custom class: the base network widened by a classifier row per new class, imprinted
     // from the class's own training clips.
@@ -188,7 +186,7 @@ pub fn enroll_model(
     // The held-out clips as training would take them, for the last epoch (below).
     let (mut held_out_train, mut gesture_held_out) = (Vec::new(), false);
     // A repetition's stretched copies take one of its places each; the clip as recorded the rest.
-    let copies = cuts.iter().filter(|c| c.stretched).count() / gestures.max(1);
+    let copies = stretches.len();
     for Cut { clip, held_out, rep, stretched } in cuts {
         let i = set.clips.len();
         set.clips.push(clip);

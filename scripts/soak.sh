@@ -7,7 +7,7 @@
 #
 # Default: the shipped model, 100 s for each of the subjects 90000-90005 (10 minutes in all).
 # --calibrate S: each run first calibrates S seconds on the resting face (`demo --calibrate`;
-# its default, 5 s, when not given; 0: none).
+# its default, 5 s, when not given; 0: none). FACEPILOT_BIN picks the binary.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 model=models/default profile=() calibrate=() seconds=100 subjects=()
@@ -22,8 +22,8 @@ while [ $# -gt 0 ]; do
     esac
 done
 [ ${#subjects[@]} -gt 0 ] || subjects=(90000 90001 90002 90003 90004 90005)
-bin="${CARGO_TARGET_DIR:-target}/release/facepilot"
-[ -x "$bin" ] || cargo build --release -p facepilot --quiet
+bin="${FACEPILOT_BIN:-${CARGO_TARGET_DIR:-target}/release/facepilot}"
+[ -x "$bin" ] || cargo build --release --quiet
 empty=$(mktemp)
 trap 'rm -f "$empty"' EXIT
 total=0

@@ -15,23 +15,9 @@
 # rolled. A frozen face has no onset, so a gesture it shows from the first frame fires once its
 # probability clears the threshold.
 set -euo pipefail
-cd "$(dirname "$0")/.."
-model=models/default calibrate=0 shared="${FACEPILOT_SHARED:-../shared}" keep=""
-while [ $# -gt 0 ]; do
-    case "$1" in
-        --model) model="$2"; shift 2 ;;
-        --calibrate) calibrate="$2"; shift 2 ;;
-        --shared) shared="$2"; shift 2 ;;
-        --keep) keep="$2"; shift 2 ;;
-        -h|--help) sed -n 2,16p "$0"; exit 0 ;;
-        *) echo "realface_stills.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
-    esac
-done
-command -v ffmpeg >/dev/null || { echo "realface_stills.sh: needs ffmpeg (scripts/setup.sh installs it)" >&2; exit 1; }
-[ -d "$shared/realface" ] || { echo "realface_stills.sh: no $shared/realface (give --shared DIR)" >&2; exit 1; }
-bin="${FACEPILOT_BIN:-${CARGO_TARGET_DIR:-target}/release/facepilot}"
-[ -x "$bin" ] || cargo build --release --quiet
-if [ -n "$keep" ]; then dir="$keep"; mkdir -p "$dir"; else dir=$(mktemp -d); trap 'rm -rf "$dir"' EXIT; fi
+help_lines=16
+# shellcheck source=scripts/realface_args.sh
+source "$(dirname "$0")/realface_args.sh"
 declare -A expect=([posed_happy]=smile [man_smiling]=smile [posed_surprise]=mouth_open [posed_angry]=other [posed_disgust]=other)
 stills=(posed_happy man_smiling posed_surprise posed_angry posed_disgust)
 for still in "${stills[@]}"; do

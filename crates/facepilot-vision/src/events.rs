@@ -10,6 +10,11 @@ use facepilot_model::infer::argmax;
 use facepilot_protocol::bindings::{Profile, Trigger};
 use facepilot_protocol::command::Command;
 
+/// Frame clocks in whole microseconds put 30 FPS frames 33,333 µs apart, so nine frame periods
+/// come to 299,997 µs: the face-lost rule takes a face unseen for within this of `face_lost_ms`
+/// as unseen for `face_lost_ms`.
+const CLOCK_SLACK_US: u64 = 1_000;
+
 /// What the event stage decided.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Event {
@@ -189,9 +194,12 @@ impl EventEngine {
         }
     }
 
-    /// Takes the face tracker's news for a frame: when the face was last seen.
+    /// Takes the face tracker's news for a frame: when the face was last seen. The face is lost
+    /// on the frame where it has gone unseen for `face_lost_ms` since its last sighting: at 30 FPS
+    /// the ninth faceless frame, 267 ms after the first, so that the `STOP` reaches the robot
+    /// within `face_lost_ms` of the face's going, the link's time included.
     pub fn on_face(&mut self, last_seen_us: Option<u64>, captured_at_us: u64) -> Option<Event> {
-        let lost = last_seen_us.is_none_or(|t| captured_at_us.saturating_sub(t) > self.face_lost_us);
+        let lost = last_seen_us.is_none_or(|t| captured_at_us.saturating_sub(t) + CLOCK_SLACK_US >= self.face_lost_us);
         match (lost, self.face_lost) {
             (true, false) => {
                 self.face_lost = true;
@@ -304,8 +312,9 @@ mod tests {
     fn losing_the_face_for_300_ms_says_stop_once_and_recovers() {
         let mut e = EventEngine::new(&Profile::default(), &classes());
         assert_eq!(e.on_face(Some(0), 100_000), None);
-        assert_eq!(e.on_face(Some(0), 300_000), None);
-        assert_eq!(e.on_face(Some(0), 300_001), Some(Event::FaceLost { captured_at_us: 300_001 }));
+        assert_eq!(e.on_face(Some(0), 298_000), None);
+        // Nine 30 FPS frame periods after the last sighting, the clock's rounding aside.
+        assert_eq!(e.on_face(Some(0), 299_997), Some(Event::FaceLost { captured_at_us: 299_997 }));
         assert_eq!(e.on_face(Some(0), 400_000), None);
         assert!(e.face_is_lost());
         assert_eq!(e.on_face(Some(450_000), 450_000), Some(Event::FaceBack { captured_at_us: 450_000 }));

@@ -50,6 +50,9 @@ pub struct EnrollOptions {
     /// Train on time-stretched copies of each gesture clip too ([`crate::cut::STRETCHES`]): each
     /// takes one of the clip's `gesture_repeat` places in an epoch.
     pub stretch: bool,
+    /// The fine-tuned weights are the mean of the best epoch's and the later ones'
+    /// (`TrainOptions::average_tail`), before the last epoch on every repetition.
+    pub average_tail: bool,
 }
 
 impl Default for EnrollOptions {
@@ -63,6 +66,7 @@ impl Default for EnrollOptions {
             seed: 0,
             new_classes: Vec::new(),
             stretch: true,
+            average_tail: true,
         }
     }
 }
@@ -111,8 +115,10 @@ pub struct EnrollReport {
     pub accuracy: f64,
     /// Its epochs, and the best one.
     pub epochs: usize,
-    /// The best epoch (its weights were kept).
+    /// The best epoch (its weights were kept, or averaged with the later ones').
     pub best_epoch: usize,
+    /// Epochs whose weights were averaged, the best one and those after it (1: none).
+    pub averaged_epochs: usize,
     /// Whether one more epoch then trained on every repetition, the held-out ones too (when a
     /// gesture was held out): the report is on the best epoch's weights, before it.
     pub last_epoch_on_every_repetition: bool,
@@ -234,6 +240,9 @@ pub fn enroll_model(
         idle_windows: 0.0,
         shards: 2,
         neutral_weight: 1.0,
+        // Two dozen held-out clips pick the best epoch partly by chance: the epochs around it,
+        // averaged, are a steadier model of the user's face than that one epoch.
+        average_tail: opts.average_tail,
     };
     let t0 = Instant::now();
     let weights = facepilot_model::folder::weights_of(&base)?;
@@ -295,6 +304,7 @@ pub fn enroll_model(
         accuracy: eval.accuracy,
         epochs: outcome.state.epochs_done,
         best_epoch: outcome.state.best_epoch,
+        averaged_epochs: outcome.averaged_epochs,
         last_epoch_on_every_repetition: gesture_held_out,
         train_seconds,
         calibration,

@@ -144,6 +144,39 @@ impl TensorFile {
         })
     }
 
+    /// The element-wise mean of files of the same tensors (the weights of one network at several
+    /// points of a run); integer tensors, such as BatchNorm's batch counters, come from the last.
+    pub fn mean(files: &[TensorFile]) -> std::result::Result<Self, String> {
+        let Some(last) = files.last() else { return Err("no weights to average".into()) };
+        let mut tensors = BTreeMap::new();
+        for (name, t) in &last.tensors {
+            let mean = match t {
+                StoredTensor::Int { .. } => t.clone(),
+                StoredTensor::Float { shape, values } => {
+                    let mut sum: Vec<f64> = vec![0.0; values.len()];
+                    for f in files {
+                        match f.tensors.get(name) {
+                            Some(StoredTensor::Float { shape: s, values: v }) if s == shape => {
+                                sum.iter_mut().zip(v).for_each(|(a, &b)| *a += f64::from(b));
+                            }
+                            _ => return Err(format!("tensor {name}: not of shape {shape:?} in every file averaged")),
+                        }
+                    }
+                    let n = files.len() as f64;
+                    StoredTensor::Float {
+                        shape: shape.clone(),
+                        values: sum.into_iter().map(|x| (x / n) as f32).collect(),
+                    }
+                }
+            };
+            tensors.insert(name.clone(), mean);
+        }
+        if let Some(extra) = files.iter().flat_map(|f| f.tensors.keys()).find(|k| !last.tensors.contains_key(*k)) {
+            return Err(format!("tensor {extra}: not in every file averaged"));
+        }
+        Ok(Self { tensors })
+    }
+
     /// A copy of this file with every name starting with `prefix.` stripped of it; others dropped.
     pub fn strip_prefix(&self, prefix: &str) -> Self {
         let p = format!("{prefix}.");
@@ -274,4 +307,35 @@ pub fn collect<M: Named>(module: &mut M, prefix: &str) -> TensorFile {
     let mut saver = Saver::default();
     module.walk(prefix, &mut saver);
     saver.file
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(pairs: &[(&str, Vec<f32>)]) -> TensorFile {
+        let mut f = TensorFile::default();
+        for (n, v) in pairs {
+            f.tensors.insert(n.to_string(), StoredTensor::Float { shape: vec![v.len()], values: v.clone() });
+        }
+        f
+    }
+
+    #[test]
+    fn the_mean_of_weights_is_taken_tensor_by_tensor_and_counters_come_from_the_last() {
+        let mut a = file(&[("w", vec![1.0, 2.0]), ("b", vec![0.0])]);
+        let mut b = file(&[("w", vec![3.0, 6.0]), ("b", vec![1.0])]);
+        a.tensors.insert("n".into(), StoredTensor::Int { shape: vec![], values: vec![4] });
+        b.tensors.insert("n".into(), StoredTensor::Int { shape: vec![], values: vec![9] });
+        let m = TensorFile::mean(&[a.clone(), b]).unwrap();
+        assert!(matches!(&m.tensors["w"], StoredTensor::Float { values, .. } if values == &[2.0, 4.0]));
+        assert!(matches!(&m.tensors["b"], StoredTensor::Float { values, .. } if values == &[0.5]));
+        assert!(matches!(&m.tensors["n"], StoredTensor::Int { values, .. } if values == &[9]));
+        // Files that are not the same network are refused, naming the tensor.
+        let other = file(&[("w", vec![1.0, 2.0, 3.0]), ("b", vec![0.0])]);
+        assert!(TensorFile::mean(&[a.clone(), other]).unwrap_err().contains("tensor w"));
+        let more = file(&[("w", vec![1.0, 2.0]), ("b", vec![0.0]), ("x", vec![1.0])]);
+        assert!(TensorFile::mean(&[more, a]).unwrap_err().contains("tensor x"));
+        assert!(TensorFile::mean(&[]).is_err());
+    }
 }

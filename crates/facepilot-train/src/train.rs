@@ -12,6 +12,7 @@ use burn::optim::AdamConfig;
 use facepilot_data::rng::Rng;
 use facepilot_model::engine::FastGba;
 use facepilot_model::infer::{Readout, cpu};
+use facepilot_model::weights::{TensorFile, collect, load_into};
 use facepilot_model::{Gba, GbaConfig};
 use serde::{Deserialize, Serialize};
 
@@ -54,6 +55,12 @@ pub struct TrainOptions {
     /// training and validation, are the weighted means.
     #[serde(default = "unit_weight")] // runs saved before the option existed weighted all alike
     pub neutral_weight: f32,
+    /// The run's network is the mean of the weights of its best epoch and of every epoch after
+    /// it (those early stopping's patience ran), not the best epoch's alone: with a validation
+    /// set of a few clips, which epoch scores best is partly chance, and the mean of the
+    /// neighbouring epochs is a steadier point than any one of them. Epochs of this invocation only.
+    #[serde(default)] // runs saved before the option existed kept the best epoch
+    pub average_tail: bool,
 }
 
 fn unit_weight() -> f32 {
@@ -78,6 +85,7 @@ impl Default for TrainOptions {
             idle_windows: 0.0,
             shards: 2,
             neutral_weight: 1.0,
+            average_tail: false,
         }
     }
 }
@@ -150,6 +158,8 @@ pub struct RunOutcome {
     pub seconds: f64,
     /// Training clips per second (this invocation).
     pub clips_per_s: f64,
+    /// Epochs whose weights `best` is the mean of (1: the best epoch's own; see `average_tail`).
+    pub averaged_epochs: usize,
 }
 
 /// The run folder's files.
@@ -379,6 +389,8 @@ pub fn train_run(
     let mut clips_seen = 0usize;
     let mut order: Vec<usize> = train.to_vec();
     let s = set.size;
+    // With `average_tail`: the weights of the best epoch of this invocation and of those after it.
+    let mut tail: Vec<TensorFile> = Vec::new();
 
     while state.epochs_done < opts.epochs && state.bad_epochs < opts.patience.max(1) {
         let epoch = state.epochs_done + 1;
@@ -440,8 +452,12 @@ pub fn train_run(
             state.bad_epochs = 0;
             snapshot.save(config, &files.best())?;
             best = snapshot.clone();
+            tail.clear();
         } else {
             state.bad_epochs += 1;
+        }
+        if opts.average_tail {
+            tail.push(collect(&mut snapshot.clone(), ""));
         }
         snapshot.save(config, &files.last())?;
         state.epochs_done = epoch;
@@ -452,8 +468,19 @@ pub fn train_run(
         std::fs::write(&sp, serde_json::to_string_pretty(&state).unwrap_or_default()).map_err(file_err(&sp))?;
         progress(Progress::Epoch { record, best: improved });
     }
+    // The best epoch's weights and those after it, averaged (only once the best is of this
+    // invocation: a resumed run's best epoch is not in `tail`).
+    let averaged_epochs = tail.len().max(1);
+    if tail.len() > 1 {
+        let mean =
+            TensorFile::mean(&tail).map_err(|e| TrainError::Options(format!("averaging the last epochs: {e}")))?;
+        let mut net = Gba::new(config, &cpu())?;
+        load_into(&mut net, "", mean, &cpu())?;
+        best = net;
+        best.save(config, &files.best())?;
+    }
     let seconds = started.elapsed().as_secs_f64();
-    Ok(RunOutcome { state, best, seconds, clips_per_s: clips_seen as f64 / seconds.max(1e-9) })
+    Ok(RunOutcome { state, best, seconds, clips_per_s: clips_seen as f64 / seconds.max(1e-9), averaged_epochs })
 }
 
 #[cfg(test)]

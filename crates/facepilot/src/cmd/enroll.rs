@@ -73,6 +73,11 @@ pub struct EnrollArgs {
     /// recorded).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     stretch: bool,
+    /// The model is the mean of the weights of the best epoch and of the epochs after it, a
+    /// steadier model than the one epoch a few held-out clips happened to score best (false: the
+    /// best epoch's own)
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    average_epochs: bool,
     /// Seed of the synthetic actor's behaviour, replay and training.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -166,6 +171,7 @@ fn enroll(a: EnrollArgs, gui: Option<super::window::Ready>) -> Result<()> {
         replay_subjects: a.replay_subjects,
         gesture_repeat: a.gesture_repeat,
         stretch: a.stretch,
+        average_tail: a.average_epochs,
         seed: a.seed,
         new_classes,
         ..EnrollOptions::default()
@@ -347,12 +353,16 @@ fn print_report(a: &EnrollArgs, report: &EnrollReport) -> Result<()> {
         return Ok(());
     }
     println!(
-        "personal model in {}: held-out repetitions {:.1} % (the model it started from: {:.1} %), best epoch {} of {}, trained in {:.0} s",
+        "personal model in {}: held-out repetitions {:.1} % (the model it started from: {:.1} %), best epoch {} of {}{}, trained in {:.0} s",
         a.out.display(),
         report.accuracy * 100.0,
         report.base_accuracy * 100.0,
         report.best_epoch,
         report.epochs,
+        match report.averaged_epochs {
+            1 => String::new(),
+            n => format!(" (averaged with the {} after it)", n - 1),
+        },
         report.train_seconds
     );
     if !report.calibration.is_empty() {

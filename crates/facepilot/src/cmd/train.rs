@@ -236,6 +236,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         idle_windows: a.idle_windows,
         neutral_weight: a.neutral_weight,
         shards: a.shards.max(1),
+        average_tail: false,
     };
     let kind = match a.split {
         Split::Subject => SplitKind::Subject,

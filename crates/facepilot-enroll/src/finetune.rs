@@ -120,7 +120,7 @@ pub struct EnrollReport {
     /// Epochs whose weights were averaged, the best one and those after it (1: none).
     pub averaged_epochs: usize,
     /// Whether one more epoch then trained on every repetition, the held-out ones too (when a
-    /// gesture was held out): the report is on the best epoch's weights, before it.
+    /// gesture was held out): the report is on the best epoch's weights (averaged), before it.
     pub last_epoch_on_every_repetition: bool,
     /// Seconds spent training.
     pub train_seconds: f64,

@@ -389,8 +389,9 @@ pub fn train_run(
     let mut clips_seen = 0usize;
     let mut order: Vec<usize> = train.to_vec();
     let s = set.size;
-    // With `average_tail`: the weights of the best epoch of this invocation and of those after it.
-    let mut tail: Vec<TensorFile> = Vec::new();
+    // With `average_tail`: the weights of the best epoch and of those after it, once this
+    // invocation has a best epoch of its own (a resumed run's earlier best is not among them).
+    let mut tail: Option<Vec<TensorFile>> = None;
 
     while state.epochs_done < opts.epochs && state.bad_epochs < opts.patience.max(1) {
         let epoch = state.epochs_done + 1;
@@ -452,12 +453,12 @@ pub fn train_run(
             state.bad_epochs = 0;
             snapshot.save(config, &files.best())?;
             best = snapshot.clone();
-            tail.clear();
+            tail = opts.average_tail.then(Vec::new);
         } else {
             state.bad_epochs += 1;
         }
-        if opts.average_tail {
-            tail.push(collect(&mut snapshot.clone(), ""));
+        if let Some(t) = tail.as_mut() {
+            t.push(collect(&mut snapshot.clone(), ""));
         }
         snapshot.save(config, &files.last())?;
         state.epochs_done = epoch;
@@ -468,8 +469,8 @@ pub fn train_run(
         std::fs::write(&sp, serde_json::to_string_pretty(&state).unwrap_or_default()).map_err(file_err(&sp))?;
         progress(Progress::Epoch { record, best: improved });
     }
-    // The best epoch's weights and those after it, averaged (only once the best is of this
-    // invocation: a resumed run's best epoch is not in `tail`).
+    // The best epoch's weights and those after it, averaged.
+    let tail = tail.unwrap_or_default();
     let averaged_epochs = tail.len().max(1);
     if tail.len() > 1 {
         let mean =

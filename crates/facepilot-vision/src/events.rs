@@ -199,7 +199,11 @@ impl EventEngine {
     /// the ninth faceless frame, 267 ms after the first, so that the `STOP` reaches the robot
     /// within `face_lost_ms` of the face's going, the link's time included.
     pub fn on_face(&mut self, last_seen_us: Option<u64>, captured_at_us: u64) -> Option<Event> {
-        let lost = last_seen_us.is_none_or(|t| captured_at_us.saturating_sub(t) + CLOCK_SLACK_US >= self.face_lost_us);
+        let lost = last_seen_us.is_none_or(|t| {
+            // Seen on this very frame is never lost, however short `face_lost_ms`.
+            let unseen = captured_at_us.saturating_sub(t);
+            unseen > 0 && unseen + CLOCK_SLACK_US >= self.face_lost_us
+        });
         match (lost, self.face_lost) {
             (true, false) => {
                 self.face_lost = true;
@@ -318,6 +322,12 @@ mod tests {
         assert_eq!(e.on_face(Some(0), 400_000), None);
         assert!(e.face_is_lost());
         assert_eq!(e.on_face(Some(450_000), 450_000), Some(Event::FaceBack { captured_at_us: 450_000 }));
+        // A face lost at 1 ms: lost on the first frame without it, never on a frame with it.
+        let mut p = Profile::default();
+        p.events.face_lost_ms = 1;
+        let mut e1 = EventEngine::new(&p, &classes());
+        assert_eq!(e1.on_face(Some(33_333), 33_333), None);
+        assert!(matches!(e1.on_face(Some(33_333), 66_666), Some(Event::FaceLost { .. })));
         // Never seen at all counts as lost.
         let mut e = EventEngine::new(&Profile::default(), &classes());
         assert!(matches!(e.on_face(None, 1), Some(Event::FaceLost { .. })));

@@ -66,7 +66,8 @@ impl Default for EnrollOptions {
             seed: 0,
             new_classes: Vec::new(),
             stretch: true,
-            average_tail: true,
+            // Off: on 82011 it saved puffs, on 90302 its rest fired 43 puffs in 600 s (0 without).
+            average_tail: false,
         }
     }
 }

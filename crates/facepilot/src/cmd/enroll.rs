@@ -73,10 +73,10 @@ pub struct EnrollArgs {
     /// recorded).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     stretch: bool,
-    /// The model is the mean of the weights of the best epoch and of the epochs after it, a
-    /// steadier model than the one epoch a few held-out clips happened to score best (false: the
-    /// best epoch's own)
-    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    /// The model is the mean of the weights of the best epoch and of the epochs after it, rather
+    /// than the one epoch a few held-out clips happened to score best (off by default: it held a
+    /// hard face's puff on more training seeds, but made another face's rest fire; docs/enroll.md)
+    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
     average_epochs: bool,
     /// Seed of the synthetic actor's behaviour, replay and training.
     #[arg(long, default_value_t = 0)]

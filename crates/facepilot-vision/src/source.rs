@@ -30,7 +30,7 @@ pub struct Frame {
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {
     /// The source description is not one we know.
-    #[error("unknown source {0:?}: use synthetic[:SUBJECT], frames:DIR, video:FILE, replay:FILE or camera[:N]")]
+    #[error("unknown source {0:?}: use synthetic[:SUBJECT], frames:DIR[@FPS], video:FILE, replay:FILE or camera[:N]")]
     Unknown(String),
     /// A folder or file that is not there or not readable.
     #[error("{path}: {message}")]
@@ -181,17 +181,25 @@ impl FrameSource for SyntheticSource {
     }
 }
 
-/// An image sequence: the PNG/JPEG files of a folder in name order.
+/// An image sequence: the PNG/JPEG files of a folder in name order, taken at `rate` frames per
+/// second and delivered at the model's 30 FPS, as a video is: each frame at k/30 s shows the
+/// file nearest that time (a 25 FPS folder repeats one now and then, a 60 FPS one skips every
+/// other).
 pub struct FolderSource {
     dir: PathBuf,
     files: Vec<PathBuf>,
+    rate: f64,
     index: u64,
     pacer: Pacer,
+    clock0: Option<u64>,
+    /// The last file decoded (its place in `files`, size and pixels), for a repeated frame.
+    last: Option<(usize, usize, usize, Vec<u8>)>,
 }
 
 impl FolderSource {
-    /// Lists `dir`; paced at `fps` when `pace` is real time.
-    pub fn open(dir: &Path, fps: f32, pace: Pace) -> Result<Self, SourceError> {
+    /// Lists `dir`, whose frames were taken at `rate` FPS; paced at 30 FPS when `pace` is real
+    /// time.
+    pub fn open(dir: &Path, rate: f32, pace: Pace) -> Result<Self, SourceError> {
         let rd =
             std::fs::read_dir(dir).map_err(|e| SourceError::Io { path: dir.to_path_buf(), message: e.to_string() })?;
         let mut files: Vec<PathBuf> = rd
@@ -207,25 +215,39 @@ impl FolderSource {
         if files.is_empty() {
             return Err(SourceError::Io { path: dir.to_path_buf(), message: "no PNG or JPEG frames in it".into() });
         }
-        Ok(Self { dir: dir.to_path_buf(), files, index: 0, pacer: Pacer { pace, start: None, fps } })
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            files,
+            rate: f64::from(rate),
+            index: 0,
+            pacer: Pacer { pace, start: None, fps: facepilot_data::clip::FPS },
+            clock0: None,
+            last: None,
+        })
     }
 }
 
 impl FrameSource for FolderSource {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        let Some(path) = self.files.get(self.index as usize).cloned() else { return Ok(None) };
+        let fps = fps30();
+        let file = (self.index as f64 * self.rate / fps).round() as usize;
+        let Some(path) = self.files.get(file).cloned() else { return Ok(None) };
         self.pacer.wait(self.index);
-        let img = image::open(&path)
-            .map_err(|e| SourceError::BadFrame { path: path.clone(), message: e.to_string() })?
-            .to_rgb8();
-        let f = Frame {
-            width: img.width() as usize,
-            height: img.height() as usize,
-            rgb: img.into_raw(),
-            index: self.index,
-            captured_at_us: now_us(),
-            truth: None,
+        if self.last.as_ref().is_none_or(|l| l.0 != file) {
+            let img = image::open(&path)
+                .map_err(|e| SourceError::BadFrame { path: path.clone(), message: e.to_string() })?
+                .to_rgb8();
+            self.last = Some((file, img.width() as usize, img.height() as usize, img.into_raw()));
+        }
+        let (_, width, height, rgb) = self.last.clone().expect("decoded above");
+        // Unpaced, frames carry the folder's own clock (30 FPS from the first frame), as a
+        // video's do: the votes, cool-downs and face-lost rule, and a labels file's times, see
+        // the recording's timing, not how fast it decodes.
+        let captured_at_us = match self.pacer.pace {
+            Pace::RealTime => now_us(),
+            Pace::Fast => *self.clock0.get_or_insert_with(now_us) + (self.index as f64 * 1e6 / fps).round() as u64,
         };
+        let f = Frame { width, height, rgb, index: self.index, captured_at_us, truth: None };
         self.index += 1;
         Ok(Some(f))
     }
@@ -233,8 +255,13 @@ impl FrameSource for FolderSource {
         self.pacer.fps
     }
     fn describe(&self) -> String {
-        format!("{} frames from {}", self.files.len(), self.dir.display())
+        let rate = if self.rate == fps30() { String::new() } else { format!(" at {} FPS, resampled to 30", self.rate) };
+        format!("{} frames from {}{rate}", self.files.len(), self.dir.display())
     }
+}
+
+fn fps30() -> f64 {
+    f64::from(facepilot_data::clip::FPS)
 }
 
 /// Options for [`open`].
@@ -274,8 +301,20 @@ impl Default for SourceOptions {
     }
 }
 
-/// Opens a source from its description: `synthetic[:SUBJECT]`, `frames:DIR`, `video:FILE`,
-/// `replay:FILE`, `camera[:N]`.
+/// `DIR@FPS` (a folder extracted at another rate than 30 FPS, say `frames:clip@25`) as the
+/// folder and its rate; a folder whose own name ends so, or no rate after the `@`, is `DIR`.
+fn folder_rate(arg: &str, default_fps: f32) -> (&str, f32) {
+    match arg.rsplit_once('@') {
+        Some((dir, fps)) if !Path::new(arg).is_dir() => match fps.parse::<f32>() {
+            Ok(fps) if fps.is_finite() && fps > 0.0 => (dir, fps),
+            _ => (arg, default_fps),
+        },
+        _ => (arg, default_fps),
+    }
+}
+
+/// Opens a source from its description: `synthetic[:SUBJECT]`, `frames:DIR[@FPS]`,
+/// `video:FILE`, `replay:FILE`, `camera[:N]`.
 pub fn open(spec: &str, o: &SourceOptions) -> Result<Box<dyn FrameSource>, SourceError> {
     let (kind, arg) = spec.split_once(':').unwrap_or((spec, ""));
     match kind {
@@ -287,7 +326,10 @@ pub fn open(spec: &str, o: &SourceOptions) -> Result<Box<dyn FrameSource>, Sourc
             let actor = Actor::staged(subject, o.seed, o.stage_seed.unwrap_or(o.seed), &script);
             Ok(Box::new(SyntheticSource::with_actor(actor, subject, o.seconds, o.size, o.pace)))
         }
-        "frames" if !arg.is_empty() => Ok(Box::new(FolderSource::open(Path::new(arg), o.folder_fps, o.pace)?)),
+        "frames" if !arg.is_empty() => {
+            let (dir, fps) = folder_rate(arg, o.folder_fps);
+            Ok(Box::new(FolderSource::open(Path::new(dir), fps, o.pace)?))
+        }
         "replay" if !arg.is_empty() => Ok(Box::new(crate::replay::ReplaySource::open(Path::new(arg), o.pace)?)),
         "video" if !arg.is_empty() => Ok(Box::new(crate::video::VideoSource::open(Path::new(arg), o.pace)?)),
         "camera" => {

@@ -47,15 +47,30 @@ fn sources_name_what_is_wrong() {
     let frames = dir.path().join("frames");
     std::fs::create_dir(&frames).unwrap();
     image::RgbImage::from_pixel(32, 24, image::Rgb([10, 20, 30])).save(frames.join("000.png")).unwrap();
-    std::fs::write(frames.join("001.png"), b"\x89PNG garbage").unwrap();
+    image::RgbImage::from_pixel(32, 24, image::Rgb([10, 20, 30])).save(frames.join("001.png")).unwrap();
+    std::fs::write(frames.join("002.png"), b"\x89PNG garbage").unwrap();
     let mut s = source::open(&format!("frames:{}", frames.display()), &SourceOptions { pace: Pace::Fast, ..o.clone() })
         .unwrap();
     let f = s.next_frame().unwrap().unwrap();
     assert_eq!((f.width, f.height, f.rgb[..3].to_vec()), (32, 24, vec![10, 20, 30]));
+    // Unpaced, the folder's frames keep its 30 FPS clock, however fast they decode.
+    let g = s.next_frame().unwrap().unwrap();
+    assert_eq!(g.captured_at_us - f.captured_at_us, 33_333);
     match s.next_frame() {
-        Err(SourceError::BadFrame { path, .. }) => assert!(path.ends_with("001.png")),
+        Err(SourceError::BadFrame { path, .. }) => assert!(path.ends_with("002.png")),
         other => panic!("expected a bad frame, got {other:?}"),
     }
+    // The same folder taken at 20 FPS (`DIR@20`), at 30 FPS: files 0, 1 (at 33 ms, nearest
+    // 50 ms), 1 again (67 ms), then the broken one (100 ms).
+    let fast = SourceOptions { pace: Pace::Fast, ..o.clone() };
+    let mut s = source::open(&format!("frames:{}@20", frames.display()), &fast).unwrap();
+    assert!(s.describe().ends_with("at 20 FPS, resampled to 30"), "{}", s.describe());
+    let f = s.next_frame().unwrap().unwrap();
+    let g = s.next_frame().unwrap().unwrap();
+    let h = s.next_frame().unwrap().unwrap();
+    assert_eq!((g.index, h.index, h.captured_at_us - f.captured_at_us), (1, 2, 66_667));
+    assert!(matches!(s.next_frame(), Err(SourceError::BadFrame { .. })));
+    assert!(err(&format!("frames:{}@0", frames.display())).contains("@0"));
 }
 
 #[test]

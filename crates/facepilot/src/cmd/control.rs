@@ -26,7 +26,7 @@ pub struct ControlArgs {
     /// Drive from the keyboard.
     #[arg(long, conflicts_with = "source")]
     keyboard: bool,
-    /// Frames to recognise: synthetic[:SUBJECT], frames:DIR, video:FILE, replay:FILE, camera[:N].
+    /// Frames to recognise: synthetic[:SUBJECT], frames:DIR[@FPS] (a folder of PNG/JPEG frames, 30 FPS unless @FPS), video:FILE, replay:FILE, camera[:N].
     #[arg(long)]
     source: Option<String>,
     /// With --source synthetic: the actor's script (`<seconds> <gesture>` per line) instead of

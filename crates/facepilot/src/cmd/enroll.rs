@@ -21,7 +21,7 @@ use facepilot_vision::{FaceMode, Pace, Pipeline, SourceOptions};
 #[command(group(clap::ArgGroup::new("input").required(true).args(["source", "from"])))]
 pub struct EnrollArgs {
     /// Where the user is: camera[:N], synthetic[:SUBJECT] (the actor follows the prompts), or
-    /// video:FILE / frames:DIR / replay:FILE (played as if live).
+    /// video:FILE / frames:DIR[@FPS] / replay:FILE (played as if live).
     #[arg(long)]
     source: Option<String>,
     /// Train from a recording made elsewhere (a video, a frame folder or a replay file) and its

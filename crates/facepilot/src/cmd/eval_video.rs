@@ -17,7 +17,7 @@ pub struct EvalVideoArgs {
     /// The recording: a video file (anything ffmpeg reads).
     #[arg(long, conflicts_with = "source", required_unless_present = "source")]
     video: Option<PathBuf>,
-    /// Or any frame source (frames:DIR, replay:FILE, video:FILE, synthetic[:SUBJECT]).
+    /// Or any frame source (frames:DIR[@FPS], replay:FILE, video:FILE, synthetic[:SUBJECT]).
     #[arg(long)]
     source: Option<String>,
     /// Its labels: `start_s end_s label` lines (a class, `other` or `none`), `#` comments.

@@ -26,6 +26,13 @@ pub const NEUTRAL_HOLDOUT_EVERY: usize = 5;
 /// 1.5× copy more made another face's rest fire `puff_cheeks`.
 pub const STRETCHES: [f32; 3] = [0.6, 0.8, 1.25];
 
+/// How far the stretched copies of a gesture's clip are rolled (radians), the first one way, the
+/// second the other, the rest not at all, when [`cut`] is asked to: a user enrols sitting
+/// upright and then smiles with the head rolling. Not `head_tilt`'s own clips, whose roll is
+/// the gesture; under its synthetic roll (0.35).
+pub const ROLL: f32 = 0.2;
+const ROLL_SIGNS: [f32; 3] = [1.0, -1.0, 0.0];
+
 /// A personal clip and whether it is held out.
 #[derive(Debug, Clone)]
 pub struct Cut {
@@ -35,8 +42,8 @@ pub struct Cut {
     pub held_out: bool,
     /// The repetition of its gesture (0-based), `None` for neutral clips.
     pub rep: Option<usize>,
-    /// A time-stretched copy of the repetition's clip ([`STRETCHES`]): trained on, never
-    /// validated on.
+    /// A time-stretched copy of the repetition's clip ([`STRETCHES`]), perhaps rolled
+    /// ([`ROLL`]): trained on, never validated on.
     pub stretched: bool,
 }
 
@@ -89,6 +96,35 @@ fn stretched_at(crops: &[Option<Vec<u8>>], apex: usize, rate: f32, label: usize,
     clip_of(crops, &source, label, id, Some(mid as f32))
 }
 
+/// `clip`'s frames (`size × size` RGB) rotated by `angle` radians about their centre, bilinear,
+/// the edges clamped: a head rolled in an upright crop, as the face front end gives it.
+fn rolled(mut clip: Clip, size: usize, angle: f32) -> Clip {
+    let (sn, cs) = angle.sin_cos();
+    let c = (size as f32 - 1.0) / 2.0;
+    let last = size as f32 - 1.0;
+    for frame in clip.frames.iter_mut().filter(|f| f.len() == size * size * 3) {
+        let src = frame.clone();
+        for y in 0..size {
+            for x in 0..size {
+                // The source point that lands here.
+                let (dx, dy) = (x as f32 - c, y as f32 - c);
+                let sx = (cs * dx + sn * dy + c).clamp(0.0, last);
+                let sy = (-sn * dx + cs * dy + c).clamp(0.0, last);
+                let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
+                let (x1, y1) = ((x0 + 1).min(size - 1), (y0 + 1).min(size - 1));
+                let (fx, fy) = (sx - x0 as f32, sy - y0 as f32);
+                for ch in 0..3 {
+                    let at = |xx: usize, yy: usize| src[(yy * size + xx) * 3 + ch] as f32;
+                    let top = at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx;
+                    let bottom = at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx;
+                    frame[(y * size + x) * 3 + ch] = (top * (1.0 - fy) + bottom * fy).round() as u8;
+                }
+            }
+        }
+    }
+    clip
+}
+
 /// A clip of the frames `source` (ascending indices into `crops`), a frame without a face filled
 /// by its nearest neighbour with one between the first and the last; `None` when none has a face.
 fn clip_of(crops: &[Option<Vec<u8>>], source: &[usize], label: usize, id: String, apex: Option<f32>) -> Option<Clip> {
@@ -125,7 +161,8 @@ fn apex_of(features: &[Option<Vec<f32>>], rest: &[f32], lo: usize, hi: usize) ->
 
 /// Cuts the session's clips; `classes` are the model's (labels must be among them, `other`
 /// or `none`), `net` gives the per-frame features that find each gesture's apex; each gesture
-/// clip also comes as a copy at each of `stretches`' paces ([`STRETCHES`], or none).
+/// clip also comes as a copy at each of `stretches`' paces ([`STRETCHES`], or none), the first
+/// two rolled by ±`roll` radians ([`ROLL`], or 0: upright).
 pub fn cut(
     crops: &[Option<Vec<u8>>],
     size: usize,
@@ -133,6 +170,7 @@ pub fn cut(
     classes: &[String],
     net: &Gba,
     stretches: &[f32],
+    roll: f32,
 ) -> Result<Vec<Cut>, CutError> {
     let fps = f64::from(facepilot_data::clip::FPS);
     let end_of_recording_s = crops.len() as f64 / fps;
@@ -220,8 +258,10 @@ pub fn cut(
         let id = format!("{name}_{}", *rep + 1);
         if let Some(clip) = clip_at(crops, start, label, id.clone(), Some((apex - start) as f32)) {
             out.push(Cut { clip, held_out: false, rep: Some(*rep), stretched: false });
-            for &rate in stretches {
+            for (k, &rate) in stretches.iter().enumerate() {
                 if let Some(clip) = stretched_at(crops, apex, rate, label, format!("{id}_x{rate}")) {
+                    let angle = if name == "head_tilt" { 0.0 } else { roll * ROLL_SIGNS[k % ROLL_SIGNS.len()] };
+                    let clip = if angle == 0.0 { clip } else { rolled(clip, size, angle) };
                     out.push(Cut { clip, held_out: false, rep: Some(*rep), stretched: true });
                 }
             }
@@ -260,6 +300,30 @@ mod tests {
         assert_eq!((at(&slow, 12), at(&fast, 12)), (50, 50), "the apex stays in the middle");
         assert_eq!((at(&slow, 0), at(&slow, 23)), (44, 56), "half speed: 12 source frames");
         assert_eq!((at(&fast, 0), at(&fast, 23)), (32, 67), "1.5×: 35 source frames");
+    }
+
+    #[test]
+    fn a_rolled_clip_turns_about_the_centre() {
+        let size = 9;
+        // One bright pixel right of the centre; rolled a quarter turn it sits below it (image y
+        // down), and the centre stays where it is.
+        let mut frame = vec![0u8; size * size * 3];
+        frame[(4 * size + 7) * 3] = 200;
+        frame[(4 * size + 4) * 3 + 1] = 100;
+        let clip = Clip {
+            label: 0,
+            clip_id: "x".into(),
+            subject: None,
+            condition: None,
+            apex: None,
+            active: None,
+            frames: vec![frame],
+        };
+        let r = rolled(clip, size, std::f32::consts::FRAC_PI_2);
+        let f = &r.frames[0];
+        assert_eq!(f[(7 * size + 4) * 3], 200, "right of centre → below it");
+        assert_eq!(f[(4 * size + 7) * 3], 0);
+        assert_eq!(f[(4 * size + 4) * 3 + 1], 100, "the centre stays");
     }
 
     #[test]

@@ -15,7 +15,7 @@ use facepilot_vision::labels::{Labels, Span};
 use facepilot_vision::stream::StreamingRecognizer;
 use serde::Serialize;
 
-use crate::cut::{Cut, STRETCHES, cut};
+use crate::cut::{Cut, ROLL, STRETCHES, cut};
 use crate::replay::replay_clips;
 
 /// Steps an epoch takes at least (a short session's clips make only a few batches).
@@ -50,6 +50,9 @@ pub struct EnrollOptions {
     /// Train on time-stretched copies of each gesture clip too ([`crate::cut::STRETCHES`]): each
     /// takes one of the clip's `gesture_repeat` places in an epoch.
     pub stretch: bool,
+    /// Roll two of each gesture's stretched copies by ±[`ROLL`] (not `head_tilt`'s): the
+    /// gesture with the head rolled, which an upright session does not show.
+    pub roll: bool,
     /// The fine-tuned weights are the mean of the best epoch's and the later ones'
     /// (`TrainOptions::average_tail`), before the last epoch on every repetition.
     pub average_tail: bool,
@@ -66,6 +69,9 @@ impl Default for EnrollOptions {
             seed: 0,
             new_classes: Vec::new(),
             stretch: true,
+            // On: the 2.4 s real enrollment read 29-30 of 33 gesture spans on the shared video's
+            // camera copies with it, 23-24 without (docs/enroll.md).
+            roll: true,
             // Off: on 82011 it saved puffs, on 90302 its rest fired 43 puffs in 600 s (0 without).
             average_tail: false,
         }
@@ -153,7 +159,7 @@ pub fn enroll_model(
     let mut classes = base_config.classes();
     classes.extend(opts.new_classes.iter().cloned());
     let stretches: &[f32] = if opts.stretch { &STRETCHES } else { &[] };
-    let cuts = cut(crops, size, labels, &classes, &base_net, stretches)?;
+    let cuts = cut(crops, size, labels, &classes, &base_net, stretches, if opts.roll { ROLL } else { 0.0 })?;
     let sampling = Sampling { frames: base_config.frames, stride: base_config.frame_stride };
     // A custom class: the base network widened by a classifier row per new class, imprinted
     // from the class's own training clips.

@@ -73,6 +73,11 @@ pub struct EnrollArgs {
     /// recorded).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     stretch: bool,
+    /// Roll two of the three stretched copies of each gesture's clip, one each way (not
+    /// head_tilt's): the gesture with the head rolled, which an upright session does not show
+    /// (false: the copies upright)
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    roll: bool,
     /// The model is the mean of the weights of the best epoch and of the epochs after it, rather
     /// than the one epoch a few held-out clips happened to score best (off by default: it held a
     /// hard face's puff on more training seeds, but made another face's rest fire; docs/enroll.md)
@@ -171,6 +176,7 @@ fn enroll(a: EnrollArgs, gui: Option<super::window::Ready>) -> Result<()> {
         replay_subjects: a.replay_subjects,
         gesture_repeat: a.gesture_repeat,
         stretch: a.stretch,
+        roll: a.roll,
         average_tail: a.average_epochs,
         seed: a.seed,
         new_classes,

@@ -239,7 +239,10 @@ impl FrameSource for FolderSource {
                 .to_rgb8();
             self.last = Some((file, img.width() as usize, img.height() as usize, img.into_raw()));
         }
-        let (_, width, height, rgb) = self.last.clone().expect("decoded above");
+        // The pixels move out unless the next frame shows this file again (a slower folder).
+        let next = ((self.index + 1) as f64 * self.rate / fps).round() as usize;
+        let (_, width, height, rgb) =
+            if next == file { self.last.clone() } else { self.last.take() }.expect("decoded above");
         // Unpaced, frames carry the folder's own clock (30 FPS from the first frame), as a
         // video's do: the votes, cool-downs and face-lost rule, and a labels file's times, see
         // the recording's timing, not how fast it decodes.

@@ -39,3 +39,106 @@ pub fn apply_random<S: AsRef<str>>(
     a.apply(frames, size);
     label
 }
+
+/// Pastes one to three blobs of flat colour (discs and rectangles) around the face, the same
+/// place in every frame of a window of `frames` (`T × 3 × size × size`, normalised): things
+/// behind the user that the room they enrolled in did not have. Most take the face's own
+/// colour (the mean of the crop's centre) and lie beside the cheeks, since a skin-coloured
+/// thing there is what a model fine-tuned in one room takes for a puffed cheek; the others a
+/// random colour, anywhere around. Their centres lie 0.36–0.6 of the side from the crop's
+/// centre, so they reach the face's outline at most, not its eyes or mouth.
+pub fn backdrop(rng: &mut Rng, frames: &mut [f32], size: usize) {
+    let plane = size * size;
+    if size == 0 || frames.len() < 3 * plane {
+        return;
+    }
+    let n = size as f32;
+    let c = (n - 1.0) / 2.0;
+    // The face's colour: the mean of the centre square (a fifth of the side) of the first frame.
+    let half = (size / 10).max(1);
+    let (lo, hi) = (size / 2 - half.min(size / 2), (size / 2 + half).min(size));
+    let mut face = [0f32; 3];
+    for (ch, f) in face.iter_mut().enumerate() {
+        let p = &frames[ch * plane..(ch + 1) * plane];
+        let mut sum = 0.0;
+        for y in lo..hi {
+            sum += p[y * size + lo..y * size + hi].iter().sum::<f32>();
+        }
+        *f = sum / ((hi - lo) * (hi - lo)) as f32;
+    }
+    let blobs = 1 + rng.below(3);
+    for _ in 0..blobs {
+        // Most beside the cheeks, whose outline a puff or a smile widens; the rest anywhere.
+        let angle = if rng.chance(0.6) {
+            rng.range(-0.5, 0.5) + if rng.chance(0.5) { std::f32::consts::PI } else { 0.0 }
+        } else {
+            rng.range(0.0, std::f32::consts::TAU)
+        };
+        let dist = rng.range(0.36, 0.6) * n;
+        let (bx, by) = (c + dist * angle.cos(), c + dist * angle.sin());
+        let r = rng.range(0.06, 0.16) * n;
+        let (disc, aspect) = (rng.chance(0.5), rng.range(0.5, 2.0));
+        let colour: [f32; 3] = if rng.chance(0.7) {
+            let shade = rng.range(-0.15, 0.15);
+            [face[0] + shade, face[1] + shade, face[2] + shade]
+        } else {
+            let v = [rng.unit(), rng.unit(), rng.unit()];
+            std::array::from_fn(|ch| (v[ch] - facepilot_gestures::MEAN[ch]) / facepilot_gestures::STD[ch])
+        };
+        let (rx, ry) = (r * aspect.sqrt(), r / aspect.sqrt());
+        let x0 = (bx - rx).floor().max(0.0) as usize;
+        let x1 = ((bx + rx).ceil().max(0.0) as usize).min(size);
+        let y0 = (by - ry).floor().max(0.0) as usize;
+        let y1 = ((by + ry).ceil().max(0.0) as usize).min(size);
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let (u, v) = ((x as f32 - bx) / rx, (y as f32 - by) / ry);
+                let inside = if disc { u * u + v * v <= 1.0 } else { u.abs() <= 1.0 && v.abs() <= 1.0 };
+                if !inside {
+                    continue;
+                }
+                for window_frame in frames.chunks_exact_mut(3 * plane) {
+                    for (ch, &col) in colour.iter().enumerate() {
+                        window_frame[ch * plane + y * size + x] = col;
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_backdrop_paints_around_the_face_the_same_in_every_frame() {
+        let (size, t) = (40, 3);
+        let plane = size * size;
+        let base: Vec<f32> = (0..t * 3 * plane).map(|i| ((i % 7) as f32) * 0.01 + 5.0).collect();
+        let mut painted_any = false;
+        for seed in 0..32 {
+            let mut frames = base.clone();
+            backdrop(&mut Rng::new(seed), &mut frames, size);
+            let changed = |f: usize, ch: usize, y: usize, x: usize| {
+                let i = f * 3 * plane + ch * plane + y * size + x;
+                frames[i] != base[i]
+            };
+            for y in 0..size {
+                for x in 0..size {
+                    let (dx, dy) = (x as f32 - 19.5, y as f32 - 19.5);
+                    // Centres at least 0.36 of the side out; a corner at most 0.16·√2.5 from its centre.
+                    if (dx * dx + dy * dy).sqrt() < (0.36 - 0.16 * 2.5f32.sqrt()) * size as f32 - 1.0 {
+                        assert!(!changed(0, 0, y, x), "seed {seed}: the face's centre painted at {x},{y}");
+                    }
+                    let first = changed(0, 0, y, x);
+                    painted_any |= first;
+                    for f in 1..t {
+                        assert_eq!(changed(f, 0, y, x), first, "seed {seed}: frame {f} differs at {x},{y}");
+                    }
+                }
+            }
+        }
+        assert!(painted_any, "no blob painted in 32 draws");
+    }
+}

@@ -56,6 +56,14 @@ pub struct EnrollOptions {
     /// The fine-tuned weights are the mean of the best epoch's and the later ones'
     /// (`TrainOptions::average_tail`), before the last epoch on every repetition.
     pub average_tail: bool,
+    /// Share of training windows given blobs of colour around the face
+    /// (`TrainOptions::backdrop`): the session shows one room's background only.
+    pub backdrop: f32,
+    /// Share of the starting model's weights in the personal model's, the fine-tuned ones' being
+    /// the rest (weight-space ensembling: Wortsman et al., "Robust fine-tuning of zero-shot
+    /// models", 2022): fine-tuned on one session in one room, a model may read other rooms less
+    /// safely than the one it started from.
+    pub base_mix: f32,
 }
 
 impl Default for EnrollOptions {
@@ -74,6 +82,10 @@ impl Default for EnrollOptions {
             roll: true,
             // Off: on 82011 it saved puffs, on 90302 its rest fired 43 puffs in 600 s (0 without).
             average_tail: false,
+            backdrop: 0.5,
+            // Off: half took 90302's rest in another room from 7 puffs in 600 s to 0, but the
+            // real face's 2.4 s enrollment from 31 of 33 spans to 12 (docs/enroll.md).
+            base_mix: 0.0,
         }
     }
 }
@@ -129,6 +141,9 @@ pub struct EnrollReport {
     /// Whether one more epoch then trained on every repetition, the held-out ones too (when a
     /// gesture was held out): the report is on the best epoch's weights (averaged), before it.
     pub last_epoch_on_every_repetition: bool,
+    /// Share of the starting model's weights mixed into the personal model's
+    /// ([`EnrollOptions::base_mix`]; 0: the fine-tuned weights alone).
+    pub base_mix: f32,
     /// Seconds spent training.
     pub train_seconds: f64,
     /// What calibration on the user's rest set in the profile.
@@ -250,6 +265,7 @@ pub fn enroll_model(
         // Two dozen held-out clips pick the best epoch partly by chance: the epochs around it,
         // averaged, are a steadier model of the user's face than that one epoch.
         average_tail: opts.average_tail,
+        backdrop: opts.backdrop,
     };
     let t0 = Instant::now();
     let weights = facepilot_model::folder::weights_of(&base)?;
@@ -297,6 +313,13 @@ pub fn enroll_model(
     } else {
         outcome.best
     };
+    let final_net = if opts.base_mix > 0.0 {
+        let mixed = mix_weights(&facepilot_model::folder::weights_of(&base)?, final_net, opts.base_mix, &config)?;
+        mixed.save(&config, &model_path)?;
+        mixed
+    } else {
+        final_net
+    };
     let train_seconds = t0.elapsed().as_secs_f64();
 
     // The profile: the user's bindings, thresholds calibrated on their rest with the new model.
@@ -313,6 +336,7 @@ pub fn enroll_model(
         best_epoch: outcome.state.best_epoch,
         averaged_epochs: outcome.averaged_epochs,
         last_epoch_on_every_repetition: gesture_held_out,
+        base_mix: opts.base_mix,
         train_seconds,
         calibration,
     };
@@ -324,6 +348,20 @@ pub fn enroll_model(
         let _ = std::fs::remove_file(run_dir.join("all").join(f));
     }
     Ok(report)
+}
+
+/// `share` of the weights in `start` (the model fine-tuning started from) and the rest of
+/// `tuned`'s, tensor by tensor.
+fn mix_weights(start: &Path, mut tuned: Gba, share: f32, config: &GbaConfig) -> Result<Gba, EnrollError> {
+    use facepilot_model::weights::{TensorFile, collect, load_into};
+    let start_w = TensorFile::read(start)?;
+    let tuned_w = collect(&mut tuned, "");
+    let mixed = TensorFile::weighted_mean(&[(&start_w, f64::from(share)), (&tuned_w, 1.0 - f64::from(share))])
+        .map_err(|e| EnrollError::Session(format!("mixing the weights of {} in: {e}", start.display())))?;
+    let device = facepilot_model::infer::cpu();
+    let mut net = Gba::new(config, &device)?;
+    load_into(&mut net, "", mixed, &device)?;
+    Ok(net)
 }
 
 /// A new class's classifier row and bias imprinted from its clips (after Qi et al., "Low-shot

@@ -147,31 +147,44 @@ impl TensorFile {
     /// The element-wise mean of files of the same tensors (the weights of one network at several
     /// points of a run); integer tensors, such as BatchNorm's batch counters, come from the last.
     pub fn mean(files: &[TensorFile]) -> std::result::Result<Self, String> {
-        let Some(last) = files.last() else { return Err("no weights to average".into()) };
+        let weighted: Vec<(&TensorFile, f64)> = files.iter().map(|f| (f, 1.0)).collect();
+        Self::weighted_mean(&weighted)
+    }
+
+    /// The element-wise mean of files of the same tensors, each counted by its weight (weights
+    /// that sum to more than 0); integer tensors come from the last file.
+    pub fn weighted_mean(files: &[(&TensorFile, f64)]) -> std::result::Result<Self, String> {
+        let Some(&(last, _)) = files.last() else { return Err("no weights to average".into()) };
+        let total: f64 = files.iter().map(|(_, w)| w).sum();
+        if total.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) || files.iter().any(|(_, w)| *w < 0.0) {
+            return Err(format!(
+                "weights {:?}: not a mean (a negative one, or none above 0)",
+                files.iter().map(|(_, w)| w).collect::<Vec<_>>()
+            ));
+        }
         let mut tensors = BTreeMap::new();
         for (name, t) in &last.tensors {
             let mean = match t {
                 StoredTensor::Int { .. } => t.clone(),
                 StoredTensor::Float { shape, values } => {
                     let mut sum: Vec<f64> = vec![0.0; values.len()];
-                    for f in files {
+                    for (f, w) in files {
                         match f.tensors.get(name) {
                             Some(StoredTensor::Float { shape: s, values: v }) if s == shape => {
-                                sum.iter_mut().zip(v).for_each(|(a, &b)| *a += f64::from(b));
+                                sum.iter_mut().zip(v).for_each(|(a, &b)| *a += w * f64::from(b));
                             }
                             _ => return Err(format!("tensor {name}: not of shape {shape:?} in every file averaged")),
                         }
                     }
-                    let n = files.len() as f64;
                     StoredTensor::Float {
                         shape: shape.clone(),
-                        values: sum.into_iter().map(|x| (x / n) as f32).collect(),
+                        values: sum.into_iter().map(|x| (x / total) as f32).collect(),
                     }
                 }
             };
             tensors.insert(name.clone(), mean);
         }
-        if let Some(extra) = files.iter().flat_map(|f| f.tensors.keys()).find(|k| !last.tensors.contains_key(*k)) {
+        if let Some(extra) = files.iter().flat_map(|(f, _)| f.tensors.keys()).find(|k| !last.tensors.contains_key(*k)) {
             return Err(format!("tensor {extra}: not in every file averaged"));
         }
         Ok(Self { tensors })
@@ -327,7 +340,12 @@ mod tests {
         let mut b = file(&[("w", vec![3.0, 6.0]), ("b", vec![1.0])]);
         a.tensors.insert("n".into(), StoredTensor::Int { shape: vec![], values: vec![4] });
         b.tensors.insert("n".into(), StoredTensor::Int { shape: vec![], values: vec![9] });
-        let m = TensorFile::mean(&[a.clone(), b]).unwrap();
+        let m = TensorFile::mean(&[a.clone(), b.clone()]).unwrap();
+        // Weighted: a quarter of `a`, three quarters of `b`.
+        let w = TensorFile::weighted_mean(&[(&a, 1.0), (&b, 3.0)]).unwrap();
+        assert!(matches!(&w.tensors["w"], StoredTensor::Float { values, .. } if values == &[2.5, 5.0]));
+        assert!(TensorFile::weighted_mean(&[(&a, 0.0), (&b, 0.0)]).unwrap_err().contains("not a mean"));
+        assert!(TensorFile::weighted_mean(&[(&a, -1.0), (&b, 2.0)]).is_err());
         assert!(matches!(&m.tensors["w"], StoredTensor::Float { values, .. } if values == &[2.0, 4.0]));
         assert!(matches!(&m.tensors["b"], StoredTensor::Float { values, .. } if values == &[0.5]));
         assert!(matches!(&m.tensors["n"], StoredTensor::Int { values, .. } if values == &[9]));

@@ -7,7 +7,7 @@ use facepilot_model::infer::{Readout, cpu, values};
 use rayon::prelude::*;
 
 use crate::clips::{ClipSet, Sampling};
-use crate::step::fill_batch;
+use crate::step::{Variation, fill_batch};
 
 /// Logits of the evaluation windows of `idx`, with the fast inference path, read as the config's
 /// [`GbaConfig::readout`] says: each window's logits averaged with those of its views (mirrored,
@@ -25,7 +25,7 @@ pub fn predict_windows(
     let shape = |n: usize| [n, sampling.frames, 3, s, s];
     let mut out = Vec::new();
     for chunk in idx.chunks(batch.max(1)) {
-        let (mut x, _) = fill_batch(set, sampling, chunk, false, 0, false, 0.0);
+        let (mut x, _) = fill_batch(set, sampling, chunk, Variation::default(), 0, false);
         let mut logits =
             values(net.forward(Tensor::from_data(TensorData::new(x.clone(), shape(chunk.len())), &device)));
         for view in &readout.views {

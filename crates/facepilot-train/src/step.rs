@@ -12,16 +12,27 @@ use rayon::prelude::*;
 
 use crate::clips::{ClipSet, Sampling};
 
+/// How training windows are varied ([`fill_batch`]); the default varies nothing.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Variation {
+    /// The jitter and the flip (`augment::apply_random`).
+    pub augment: bool,
+    /// [`TrainOptions::idle_windows`](crate::TrainOptions::idle_windows).
+    pub idle_windows: f32,
+    /// [`TrainOptions::backdrop`](crate::TrainOptions::backdrop).
+    pub backdrop: f32,
+}
+
 /// Writes the normalised, augmented windows of `idx` and their labels.
 pub fn fill_batch(
     set: &ClipSet,
     sampling: Sampling,
     idx: &[usize],
-    augment: bool,
+    variation: Variation,
     rng_seed: u64,
     train: bool,
-    idle_windows: f32,
 ) -> (Vec<f32>, Vec<i64>) {
+    let Variation { augment, idle_windows, backdrop } = variation;
     let s = set.size;
     let neutral = set.classes.iter().position(|c| c == "neutral");
     let per = sampling.frames * 3 * s * s;
@@ -46,6 +57,10 @@ pub fn fill_batch(
             };
             sampling.fill(clip, s, start, dst);
             let label = if augment { augment::apply_random(&mut rng, dst, s, &set.classes, label) } else { label };
+            // Drawn only when on, so that runs without it draw what they always did.
+            if train && backdrop > 0.0 && rng.chance(backdrop) {
+                augment::backdrop(&mut rng, dst, s);
+            }
             label as i64
         })
         .collect();

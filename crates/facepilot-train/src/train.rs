@@ -20,7 +20,7 @@ use crate::clips::{ClipSet, Sampling};
 use crate::error::{Result, TrainError, file_err};
 use crate::metrics::{EpochRecord, write_metrics};
 use crate::predict::predict_windows;
-use crate::step::{descend, fill_batch, loss_and_correct};
+use crate::step::{Variation, descend, fill_batch, loss_and_correct};
 
 /// Options of a training run.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -61,6 +61,10 @@ pub struct TrainOptions {
     /// neighbouring epochs is a steadier point than any one of them. Epochs of this invocation only.
     #[serde(default)] // runs saved before the option existed kept the best epoch
     pub average_tail: bool,
+    /// Share of training windows given blobs of colour around the face (`augment::backdrop`):
+    /// clips from one room (an enrollment's) teach its background as part of each gesture.
+    #[serde(default)] // runs saved before the option existed had none
+    pub backdrop: f32,
 }
 
 fn unit_weight() -> f32 {
@@ -86,6 +90,7 @@ impl Default for TrainOptions {
             shards: 2,
             neutral_weight: 1.0,
             average_tail: false,
+            backdrop: 0.0,
         }
     }
 }
@@ -409,10 +414,9 @@ pub fn train_run(
                 set,
                 sampling,
                 &idx,
-                opts.augment,
+                Variation { augment: opts.augment, idle_windows: opts.idle_windows, backdrop: opts.backdrop },
                 opts.seed ^ ((epoch as u64) << 32 | step as u64),
                 true,
-                opts.idle_windows,
             );
             let b = idx.len();
             let shape = [b, sampling.frames, 3, s, s];

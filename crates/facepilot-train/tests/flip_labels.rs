@@ -3,7 +3,7 @@
 
 use facepilot_data::generate::{GenConfig, generate};
 use facepilot_gestures::CLASSES;
-use facepilot_train::step::fill_batch;
+use facepilot_train::step::{Variation, fill_batch};
 use facepilot_train::{ClipSet, Sampling};
 
 #[test]
@@ -36,7 +36,8 @@ fn a_flipped_blink_is_the_other_blink_in_a_ten_class_folder() {
         let i = set.clips.iter().position(|c| c.label == at(clip_of)).unwrap();
         let mut seen = std::collections::BTreeSet::new();
         for seed in 0..64 {
-            let (_, labels) = fill_batch(&set, sampling, &[i], true, seed, true, 0.0);
+            let (_, labels) =
+                fill_batch(&set, sampling, &[i], Variation { augment: true, ..Variation::default() }, seed, true);
             let name = set.classes[labels[0] as usize].clone();
             assert!(may_become.contains(&name.as_str()), "a {clip_of} clip labelled {name}");
             seen.insert(name);

@@ -83,6 +83,15 @@ pub struct EnrollArgs {
     /// hard face's puff on more training seeds, but made another face's rest fire; docs/enroll.md)
     #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
     average_epochs: bool,
+    /// Share of training windows given blobs of colour around the face, in the face's own colour
+    /// or another: things behind you that the room you enrolled in did not have (0: none)
+    #[arg(long, default_value_t = 0.5, value_parser = share)]
+    backdrop: f32,
+    /// Share of the starting model's weights in the personal model's, the fine-tuned ones' being
+    /// the rest (0: the fine-tuned weights alone). 0.5 kept a synthetic face's rest in another room
+    /// from firing, but lost much of what a real face's short enrollment taught (docs/enroll.md)
+    #[arg(long, default_value_t = 0.0, value_parser = share)]
+    base_mix: f32,
     /// Seed of the synthetic actor's behaviour, replay and training.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -111,6 +120,15 @@ pub struct EnrollArgs {
 }
 
 /// The frame source a `--from` recording is played through.
+/// A share of 0–1 (`--backdrop`).
+fn share(s: &str) -> std::result::Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        Ok(v) => Err(format!("{v} is not a share between 0 and 1")),
+        Err(e) => Err(format!("{s:?} is not a number: {e}")),
+    }
+}
+
 fn recording_spec(from: &str) -> String {
     if from.contains(':') && ["video:", "frames:", "replay:"].iter().any(|p| from.starts_with(p)) {
         return from.to_string();
@@ -178,6 +196,8 @@ fn enroll(a: EnrollArgs, gui: Option<super::window::Ready>) -> Result<()> {
         stretch: a.stretch,
         roll: a.roll,
         average_tail: a.average_epochs,
+        backdrop: a.backdrop,
+        base_mix: a.base_mix,
         seed: a.seed,
         new_classes,
         ..EnrollOptions::default()

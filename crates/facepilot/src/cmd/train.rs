@@ -237,6 +237,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         neutral_weight: a.neutral_weight,
         shards: a.shards.max(1),
         average_tail: false,
+        backdrop: 0.0,
     };
     let kind = match a.split {
         Split::Subject => SplitKind::Subject,

@@ -152,4 +152,6 @@ fn bad_input_gets_a_clear_error() {
     assert!(!ok && e.contains("the synthetic actor cannot perform \"juggle\""), "{e}");
     let (ok, _, e) = enroll(&["--source", "synthetic", "--bind", "smile=FLY", "--out", out.to_str().unwrap()]);
     assert!(!ok && e.contains("--bind \"smile=FLY\""), "{e}");
+    let (ok, _, e) = enroll(&["--source", "synthetic", "--base-mix", "1.5", "--out", out.to_str().unwrap()]);
+    assert!(!ok && e.contains("1.5 is not a share between 0 and 1"), "{e}");
 }

@@ -119,8 +119,7 @@ pub struct EnrollArgs {
     common: super::Common,
 }
 
-/// The frame source a `--from` recording is played through.
-/// A share of 0–1 (`--backdrop`).
+/// A share of 0–1 (`--backdrop`, `--base-mix`).
 fn share(s: &str) -> std::result::Result<f32, String> {
     match s.parse::<f32>() {
         Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
@@ -129,6 +128,7 @@ fn share(s: &str) -> std::result::Result<f32, String> {
     }
 }
 
+/// The frame source a `--from` recording is played through.
 fn recording_spec(from: &str) -> String {
     if from.contains(':') && ["video:", "frames:", "replay:"].iter().any(|p| from.starts_with(p)) {
         return from.to_string();

@@ -99,7 +99,9 @@ pub fn loss_and_correct(logits: &[f32], k: usize, labels: &[i64], class_weights:
 /// Each shard works on a fork of `model` (fresh autograd leaves, the same parameter ids), its
 /// loss weighted by its share of the rows, so the summed gradients are the whole batch's mean
 /// gradient. BatchNorm normalises each shard by its own statistics (as data-parallel PyTorch
-/// does without SyncBatchNorm); its running statistics are averaged over the shards.
+/// does without SyncBatchNorm); its running statistics are averaged over the shards: each
+/// shard's update starts from the same value, and the average is taken once every shard has
+/// updated, so they do not depend on which thread got there first.
 pub fn sharded_grads<M, const D: usize, F>(
     model: &M,
     class_weights: &[f32],
@@ -138,6 +140,12 @@ where
         (grads, l, c)
     };
     let bounds: Vec<(usize, usize)> = (0..rows).step_by(chunk).map(|lo| (lo, (lo + chunk).min(rows))).collect();
+    // burn's running state keeps an update per thread and averages them when a thread that has
+    // one reads or updates it again: left alone, one shard's BatchNorm could start from the
+    // average and the other from the value before it, by timing, and the same seed would
+    // train a different model each time. `valid` averages every pending update (two shards'
+    // sum is the same in either order).
+    sync_running_stats(model);
     let parts: Vec<(GradientsParams, f64, usize)> = std::thread::scope(|scope| {
         let handles: Vec<_> = bounds[1..]
             .iter()
@@ -152,6 +160,7 @@ where
         parts.extend(handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))));
         parts
     });
+    sync_running_stats(model);
     let mut acc = burn::optim::GradientsAccumulator::<M>::new();
     let (mut loss, mut correct) = (0.0, 0);
     for (g, l, c) in parts {
@@ -160,6 +169,12 @@ where
         correct += c;
     }
     (acc.grads(), loss * rows as f64 / (total_weight as f64).max(f64::MIN_POSITIVE), correct)
+}
+
+/// Folds every thread's pending running-statistics update (BatchNorm's) into the value that
+/// `model` and its clones share.
+fn sync_running_stats<M: Module>(model: &M) {
+    let _ = model.valid();
 }
 
 /// One Adam step on [`sharded_grads`]; returns the updated model, the summed loss and the
@@ -188,7 +203,42 @@ where
 mod tests {
     use super::*;
     use burn::nn::loss::CrossEntropyLossConfig;
+    use burn::nn::{BatchNorm, BatchNormConfig};
     use facepilot_model::linear::Linear;
+
+    #[derive(Module, Debug)]
+    struct Normed {
+        bn: BatchNorm,
+    }
+
+    /// After a sharded step the running mean is the mean of the shards' updates, each from the
+    /// value before the step: the same on every run, whichever thread reaches its BatchNorm
+    /// first, and readable at once (no update left pending on a thread).
+    #[test]
+    fn running_statistics_are_the_mean_of_the_shards_updates_after_each_step() {
+        let device = cpu().autodiff();
+        let model = Normed { bn: BatchNormConfig::new(3).init(&device) };
+        let (rows, momentum) = (8, 0.1);
+        let mut expected = [0f64; 3];
+        for step in 0..4 {
+            let x: Vec<f32> = (0..rows * 3).map(|i| ((i * 13 + step * 7) % 17) as f32 / 3.0).collect();
+            let labels = vec![0i64; rows];
+            sharded_grads(&model, &[], &x, [rows, 3], &labels, 2, |m: &Normed, x: Tensor<2>| {
+                let [r, c] = x.dims();
+                m.bn.forward(x.reshape([r, c, 1])).reshape([r, c])
+            });
+            for (ch, e) in expected.iter_mut().enumerate() {
+                let mean =
+                    |lo: usize, hi: usize| (lo..hi).map(|r| f64::from(x[r * 3 + ch])).sum::<f64>() / (hi - lo) as f64;
+                let update = |m: f64| (1.0 - momentum) * *e + momentum * m;
+                *e = (update(mean(0, rows / 2)) + update(mean(rows / 2, rows))) / 2.0;
+            }
+            let got = values(model.bn.running_mean.value());
+            for (ch, (g, e)) in got.iter().zip(expected).enumerate() {
+                assert!((f64::from(*g) - e).abs() < 1e-5, "step {step}, channel {ch}: {g} against {e}");
+            }
+        }
+    }
 
     /// The gradients of a batch split over threads are those of the whole batch, however it is
     /// split (a model without BatchNorm, whose shards see the same function), with class weights

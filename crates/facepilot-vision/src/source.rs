@@ -225,12 +225,16 @@ impl FolderSource {
             last: None,
         })
     }
+
+    /// The file shown at the `k`th frame at 30 FPS: the folder's own rate resampled.
+    fn file_at(&self, k: u64) -> usize {
+        (k as f64 * self.rate / fps30()).round() as usize
+    }
 }
 
 impl FrameSource for FolderSource {
     fn next_frame(&mut self) -> Result<Option<Frame>, SourceError> {
-        let fps = fps30();
-        let file = (self.index as f64 * self.rate / fps).round() as usize;
+        let file = self.file_at(self.index);
         let Some(path) = self.files.get(file).cloned() else { return Ok(None) };
         self.pacer.wait(self.index);
         if self.last.as_ref().is_none_or(|l| l.0 != file) {
@@ -240,7 +244,7 @@ impl FrameSource for FolderSource {
             self.last = Some((file, img.width() as usize, img.height() as usize, img.into_raw()));
         }
         // The pixels move out unless the next frame shows this file again (a slower folder).
-        let next = ((self.index + 1) as f64 * self.rate / fps).round() as usize;
+        let next = self.file_at(self.index + 1);
         let (_, width, height, rgb) =
             if next == file { self.last.clone() } else { self.last.take() }.expect("decoded above");
         // Unpaced, frames carry the folder's own clock (30 FPS from the first frame), as a
@@ -248,7 +252,7 @@ impl FrameSource for FolderSource {
         // the recording's timing, not how fast it decodes.
         let captured_at_us = match self.pacer.pace {
             Pace::RealTime => now_us(),
-            Pace::Fast => *self.clock0.get_or_insert_with(now_us) + (self.index as f64 * 1e6 / fps).round() as u64,
+            Pace::Fast => *self.clock0.get_or_insert_with(now_us) + (self.index as f64 * 1e6 / fps30()).round() as u64,
         };
         let f = Frame { width, height, rgb, index: self.index, captured_at_us, truth: None };
         self.index += 1;

@@ -21,7 +21,7 @@ while [ $# -gt 0 ]; do
         --calibrate) calibrate=(--calibrate "$2"); shift 2 ;;
         --seconds) seconds="$2"; shift 2 ;;
         --stage-seed) stage=(--stage-seed "$2"); shift 2 ;;
-        -h|--help) sed -n 2,12p "$0"; exit 0 ;;
+        -h|--help) sed -n 2,13p "$0"; exit 0 ;;
         *) subjects+=("$1"); shift ;;
     esac
 done

@@ -353,15 +353,12 @@ pub fn enroll_model(
 /// `share` of the weights in `start` (the model fine-tuning started from) and the rest of
 /// `tuned`'s, tensor by tensor.
 fn mix_weights(start: &Path, mut tuned: Gba, share: f32, config: &GbaConfig) -> Result<Gba, EnrollError> {
-    use facepilot_model::weights::{TensorFile, collect, load_into};
+    use facepilot_model::weights::{TensorFile, collect};
     let start_w = TensorFile::read(start)?;
     let tuned_w = collect(&mut tuned, "");
     let mixed = TensorFile::weighted_mean(&[(&start_w, f64::from(share)), (&tuned_w, 1.0 - f64::from(share))])
         .map_err(|e| EnrollError::Session(format!("mixing the weights of {} in: {e}", start.display())))?;
-    let device = facepilot_model::infer::cpu();
-    let mut net = Gba::new(config, &device)?;
-    load_into(&mut net, "", mixed, &device)?;
-    Ok(net)
+    Ok(Gba::from_tensors(config, mixed, &facepilot_model::infer::cpu())?)
 }
 
 /// A new class's classifier row and bias imprinted from its clips (after Qi et al., "Low-shot

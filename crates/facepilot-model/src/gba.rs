@@ -126,9 +126,15 @@ impl Gba {
             Some(p) => GbaConfig::load(&p).map_err(|e| ModelError::Config(format!("{}: {e}", p.display())))?,
             None => infer_config(&file)?,
         };
-        let mut net = Self::new(&config, device)?;
-        load_into(&mut net, "", file, device)?;
+        let net = Self::from_tensors(&config, file, device)?;
         Ok((config, net))
+    }
+
+    /// A network of `config` holding the tensors of `file` (PyTorch names).
+    pub fn from_tensors(config: &GbaConfig, file: TensorFile, device: &Device) -> Result<Self> {
+        let mut net = Self::new(config, device)?;
+        load_into(&mut net, "", file, device)?;
+        Ok(net)
     }
 
     /// Saves the weights under PyTorch names, and `config.json` beside them.

@@ -140,12 +140,6 @@ where
         (grads, l, c)
     };
     let bounds: Vec<(usize, usize)> = (0..rows).step_by(chunk).map(|lo| (lo, (lo + chunk).min(rows))).collect();
-    // burn's running state keeps an update per thread and averages them when a thread that has
-    // one reads or updates it again: left alone, one shard's BatchNorm could start from the
-    // average and the other from the value before it, by timing, and the same seed would
-    // train a different model each time. `valid` averages every pending update (two shards'
-    // sum is the same in either order).
-    sync_running_stats(model);
     let parts: Vec<(GradientsParams, f64, usize)> = std::thread::scope(|scope| {
         let handles: Vec<_> = bounds[1..]
             .iter()
@@ -160,6 +154,11 @@ where
         parts.extend(handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))));
         parts
     });
+    // burn's running state keeps an update per thread and averages them when a thread that has
+    // one reads or updates it again: left pending, the next step's first shard would start from
+    // the average and the other from the value before it, by timing, and the same seed would
+    // train a different model each time. Averaged here, once both shards have updated (two
+    // shards' sum is the same in either order), every step starts with nothing pending.
     sync_running_stats(model);
     let mut acc = burn::optim::GradientsAccumulator::<M>::new();
     let (mut loss, mut correct) = (0.0, 0);

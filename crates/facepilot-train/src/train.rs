@@ -12,7 +12,7 @@ use burn::optim::AdamConfig;
 use facepilot_data::rng::Rng;
 use facepilot_model::engine::FastGba;
 use facepilot_model::infer::{Readout, cpu};
-use facepilot_model::weights::{TensorFile, collect, load_into};
+use facepilot_model::weights::{TensorFile, collect};
 use facepilot_model::{Gba, GbaConfig};
 use serde::{Deserialize, Serialize};
 
@@ -479,9 +479,7 @@ pub fn train_run(
     if tail.len() > 1 {
         let mean =
             TensorFile::mean(&tail).map_err(|e| TrainError::Options(format!("averaging the last epochs: {e}")))?;
-        let mut net = Gba::new(config, &cpu())?;
-        load_into(&mut net, "", mean, &cpu())?;
-        best = net;
+        best = Gba::from_tensors(config, mean, &cpu())?;
         best.save(config, &files.best())?;
     }
     let seconds = started.elapsed().as_secs_f64();

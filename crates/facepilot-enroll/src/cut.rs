@@ -45,6 +45,8 @@ pub struct Cut {
     /// A time-stretched copy of the repetition's clip ([`STRETCHES`]), perhaps rolled
     /// ([`ROLL`]): trained on, never validated on.
     pub stretched: bool,
+    /// Where in the session (s) a gesture clip's apex was found: the frame it is centred on.
+    pub apex_s: Option<f64>,
 }
 
 /// Why a session cannot be cut into clips.
@@ -143,9 +145,16 @@ fn clip_of(crops: &[Option<Vec<u8>>], source: &[usize], label: usize, id: String
     Some(Clip { label, clip_id: id, subject: Some("user".into()), condition: None, apex, active: None, frames })
 }
 
+/// Frames at a gesture span's start where its apex is not looked for: nobody answers a prompt
+/// within a quarter of a second (the synthetic actor takes 0.3–0.8 s), and what the face does
+/// then is the end of whatever came before. Measured: 82011's third puff was found 0.07 s into
+/// its prompt, a clip of its rest labelled a puff (every other repetition 0.5–1.2 s in).
+const REACTION_FRAMES: usize = 8;
+
 /// The frame of `lo..hi` (with a face) whose features are farthest from `rest`, after a
-/// three-frame mean.
+/// three-frame mean, past the span's first [`REACTION_FRAMES`] (a quarter of a short span's).
 fn apex_of(features: &[Option<Vec<f32>>], rest: &[f32], lo: usize, hi: usize) -> Option<usize> {
+    let lo = lo + REACTION_FRAMES.min(hi.saturating_sub(lo) / 4);
     let dist: Vec<Option<f32>> = (lo..hi)
         .map(|i| features[i].as_ref().map(|f| f.iter().zip(rest).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt()))
         .collect();
@@ -245,6 +254,7 @@ pub fn cut(
                         held_out: neutral_clips % NEUTRAL_HOLDOUT_EVERY == NEUTRAL_HOLDOUT_EVERY - 1,
                         rep: None,
                         stretched: false,
+                        apex_s: None,
                     });
                     neutral_clips += 1;
                 }
@@ -256,13 +266,14 @@ pub fn cut(
         let start = apex.saturating_sub(CLIP_FRAMES / 2).min(crops.len().saturating_sub(CLIP_FRAMES));
         let rep = reps_of.entry(name.to_string()).or_default();
         let id = format!("{name}_{}", *rep + 1);
+        let apex_s = Some(apex as f64 / fps);
         if let Some(clip) = clip_at(crops, start, label, id.clone(), Some((apex - start) as f32)) {
-            out.push(Cut { clip, held_out: false, rep: Some(*rep), stretched: false });
+            out.push(Cut { clip, held_out: false, rep: Some(*rep), stretched: false, apex_s });
             for (k, &rate) in stretches.iter().enumerate() {
                 if let Some(clip) = stretched_at(crops, apex, rate, label, format!("{id}_x{rate}")) {
                     let angle = if name == "head_tilt" { 0.0 } else { roll * ROLL_SIGNS[k % ROLL_SIGNS.len()] };
                     let clip = if angle == 0.0 { clip } else { rolled(clip, size, angle) };
-                    out.push(Cut { clip, held_out: false, rep: Some(*rep), stretched: true });
+                    out.push(Cut { clip, held_out: false, rep: Some(*rep), stretched: true, apex_s });
                 }
             }
             *rep += 1;
@@ -288,6 +299,35 @@ mod tests {
     /// Crops whose one byte is their frame index; `None` where listed.
     fn crops(n: usize, faceless: &[usize]) -> Vec<Option<Vec<u8>>> {
         (0..n).map(|i| (!faceless.contains(&i)).then(|| vec![i as u8])).collect()
+    }
+
+    #[test]
+    fn the_apex_is_not_looked_for_before_anyone_could_answer_the_prompt() {
+        // A span of 60 frames: the end of the gesture before it in its first frames (farther
+        // from rest than anything), the prompted one held from frame 30.
+        let change = |i: usize| match i {
+            0..=2 => 9.0,
+            30..=50 => 5.0 + (i as f32 - 40.0).abs() * -0.1,
+            _ => 0.0,
+        };
+        let features: Vec<Option<Vec<f32>>> = (0..60).map(|i| Some(vec![change(i)])).collect();
+        assert_eq!(apex_of(&features, &[0.0], 0, 60), Some(40));
+        // A short span keeps three quarters of its frames: its first 3 of 12 are skipped.
+        let blink = |at: usize| -> Vec<Option<Vec<f32>>> {
+            (0..12usize)
+                .map(|i| {
+                    Some(vec![if i == 0 {
+                        9.0
+                    } else if i.abs_diff(at) <= 1 {
+                        4.0
+                    } else {
+                        0.0
+                    }])
+                })
+                .collect()
+        };
+        assert_eq!(apex_of(&blink(5), &[0.0], 0, 12), Some(5));
+        assert_eq!(apex_of(&blink(4), &[0.0], 0, 12), Some(4), "its fourth frame is looked at");
     }
 
     #[test]

@@ -124,6 +124,8 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> EnrollError + '_ {
 pub struct EnrollReport {
     /// Personal clips per class (training + held out).
     pub personal_clips: std::collections::BTreeMap<String, usize>,
+    /// Where each repetition's clip is centred in the session (s): the apex found in its span.
+    pub apexes_s: std::collections::BTreeMap<String, f64>,
     /// Held-out personal clips.
     pub held_out: usize,
     /// Synthetic replay clips.
@@ -215,7 +217,11 @@ pub fn enroll_model(
     let (mut held_out_train, mut gesture_held_out) = (Vec::new(), false);
     // A repetition's stretched copies take one of its places each; the clip as recorded the rest.
     let copies = stretches.len();
-    for Cut { clip, held_out, rep, stretched } in cuts {
+    let mut apexes_s = std::collections::BTreeMap::new();
+    for Cut { clip, held_out, rep, stretched, apex_s } in cuts {
+        if let (Some(at), false) = (apex_s, stretched) {
+            apexes_s.insert(clip.clip_id.clone(), (at * 100.0).round() / 100.0);
+        }
         let i = set.clips.len();
         set.clips.push(clip);
         let times = match (rep, stretched) {
@@ -328,6 +334,7 @@ pub fn enroll_model(
     std::fs::write(&pp, profile.to_toml()).map_err(io(&pp))?;
     let report = EnrollReport {
         personal_clips,
+        apexes_s,
         held_out: val.len(),
         replay_clips: replay_n,
         base_accuracy: base_eval.accuracy,

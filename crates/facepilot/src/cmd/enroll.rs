@@ -107,9 +107,13 @@ pub struct EnrollArgs {
     /// No "try it" round after training (each gesture once more, through the new model).
     #[arg(long)]
     no_try: bool,
-    /// After the try round, record the missed gestures again and train once more without asking.
-    #[arg(long)]
+    /// After the try round, record the missed gestures again and train once more without asking
+    /// (the synthetic actor does so anyway when there is no terminal to ask: it follows prompts).
+    #[arg(long, conflicts_with = "no_redo")]
     redo_missed: bool,
+    /// After the try round, never record the missed gestures again.
+    #[arg(long)]
+    no_redo: bool,
     /// Show the session in a window too: the frame and face box, the prompt, a progress bar.
     #[arg(long)]
     gui: bool,
@@ -300,12 +304,15 @@ fn enroll(a: EnrollArgs, gui: Option<super::window::Ready>) -> Result<()> {
     print_report(&a, &report)?;
     if !a.no_try {
         let missed = try_it(&a, source.as_mut(), &gestures, &mut session.next_frame, quiet, tty)?;
-        let redo = !missed.is_empty()
-            && (a.redo_missed
-                || (tty
-                    && std::io::stdin().is_terminal()
-                    && ask(&format!("record {} again and train once more? [y/N] ", missed.join(", ")))));
+        let terminal = tty && std::io::stdin().is_terminal();
+        let redo = match redo_answer(&missed, a.redo_missed, a.no_redo, synthetic, terminal) {
+            Some(answer) => answer,
+            None => ask(&format!("record {} again and train once more? [y/N] ", missed.join(", "))),
+        };
         if redo {
+            if !quiet && !a.redo_missed && !terminal {
+                eprintln!("recording {} again (the synthetic actor's answer; --no-redo to skip)", missed.join(", "));
+            }
             let mut show = Prompter::new(quiet, tty);
             session.run(source.as_mut(), &Plan::gestures_only(&missed, a.reps, pace), &mut |c| show.cue(c))?;
             show.done();
@@ -332,6 +339,21 @@ fn enroll(a: EnrollArgs, gui: Option<super::window::Ready>) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Whether the gestures the try round `missed` are recorded again, or `None`: ask the person at the
+/// terminal. Without a terminal nobody can answer, but the synthetic actor follows prompts as a
+/// person would and says yes: a scripted enrollment of it otherwise keeps a model that misses.
+fn redo_answer(missed: &[String], redo: bool, no_redo: bool, synthetic: bool, terminal: bool) -> Option<bool> {
+    if missed.is_empty() || no_redo {
+        Some(false)
+    } else if redo {
+        Some(true)
+    } else if terminal {
+        None
+    } else {
+        Some(synthetic)
+    }
 }
 
 /// Asks a yes/no question on the terminal.
@@ -527,5 +549,23 @@ impl TrainBar {
             }
             _ => {}
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::redo_answer;
+
+    #[test]
+    fn missed_gestures_are_redone_when_asked_to_or_by_the_synthetic_actor_alone() {
+        let missed = vec!["puff_cheeks".to_string()];
+        // (redo, no_redo, synthetic, terminal) → answer
+        assert_eq!(redo_answer(&[], true, false, true, false), Some(false), "nothing missed");
+        assert_eq!(redo_answer(&missed, true, false, false, false), Some(true));
+        assert_eq!(redo_answer(&missed, false, true, true, false), Some(false));
+        assert_eq!(redo_answer(&missed, false, false, false, true), None, "a person at a terminal is asked");
+        assert_eq!(redo_answer(&missed, false, false, true, true), None, "so is one watching the actor");
+        assert_eq!(redo_answer(&missed, false, false, true, false), Some(true), "the actor, with nobody to ask");
+        assert_eq!(redo_answer(&missed, false, false, false, false), Some(false), "a camera with nobody to ask");
     }
 }

@@ -10,7 +10,9 @@ use facepilot_model::engine::FastGba;
 use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
 use facepilot_train::eval::Evaluation;
-use facepilot_train::{Clip, ClipSet, Init, Progress, RunData, Sampling, TrainOptions, predict_windows, train_run};
+use facepilot_train::{
+    Clip, ClipSet, Init, Progress, RunData, Sampling, TimeBudget, TrainOptions, predict_windows, train_run,
+};
 use facepilot_vision::labels::{Labels, Span};
 use facepilot_vision::stream::StreamingRecognizer;
 use serde::Serialize;
@@ -64,7 +66,15 @@ pub struct EnrollOptions {
     /// models", 2022): fine-tuned on one session in one room, a model may read other rooms less
     /// safely than the one it started from.
     pub base_mix: f32,
+    /// Seconds the training may take (0: no limit): no epoch starts that would leave too little
+    /// of them for the last epoch on every repetition ([`facepilot_train::TimeBudget`]).
+    pub time_budget_s: f64,
 }
+
+/// Epochs' worth of a training's time kept for what follows its early-stopped run: the last
+/// epoch on every repetition (a tenth more clips than an epoch, no validation), the report and
+/// the profile's calibration.
+const SPARE_EPOCHS: f64 = 1.5;
 
 impl Default for EnrollOptions {
     fn default() -> Self {
@@ -86,6 +96,8 @@ impl Default for EnrollOptions {
             // Off: half took 90302's rest in another room from 7 puffs in 600 s to 0, but the
             // real face's 2.4 s enrollment from 31 of 33 spans to 12 (docs/enroll.md).
             base_mix: 0.0,
+            // The issue's promise is 3 minutes on 2 cores; 10 s of it for the unforeseen.
+            time_budget_s: 170.0,
         }
     }
 }
@@ -148,6 +160,8 @@ pub struct EnrollReport {
     pub base_mix: f32,
     /// Seconds spent training.
     pub train_seconds: f64,
+    /// Whether the time budget ended the training run before early stopping or its epoch limit did.
+    pub stopped_by_time_budget: bool,
     /// What calibration on the user's rest set in the profile.
     pub calibration: Vec<String>,
 }
@@ -272,6 +286,8 @@ pub fn enroll_model(
         // averaged, are a steadier model of the user's face than that one epoch.
         average_tail: opts.average_tail,
         backdrop: opts.backdrop,
+        time_budget: (opts.time_budget_s > 0.0)
+            .then_some(TimeBudget { seconds: opts.time_budget_s, spare_epochs: SPARE_EPOCHS }),
     };
     let t0 = Instant::now();
     let weights = facepilot_model::folder::weights_of(&base)?;
@@ -298,6 +314,7 @@ pub fn enroll_model(
             patience: 1,
             lr: opts.lr * LAST_EPOCH_LR,
             steps_per_epoch: steps_per_epoch(all.len()),
+            time_budget: None,
             ..t_opts
         };
         let net = train_run(
@@ -345,6 +362,8 @@ pub fn enroll_model(
         last_epoch_on_every_repetition: gesture_held_out,
         base_mix: opts.base_mix,
         train_seconds,
+        stopped_by_time_budget: outcome.state.epochs_done < t_opts.epochs
+            && outcome.state.bad_epochs < t_opts.patience.max(1),
         calibration,
     };
     let rp = out.join("enroll.json");

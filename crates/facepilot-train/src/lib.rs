@@ -23,4 +23,4 @@ pub use error::{Result, TrainError};
 pub use eval::Evaluation;
 pub use metrics::EpochRecord;
 pub use predict::predict_windows;
-pub use train::{Init, Progress, RunData, RunOutcome, RunState, TrainOptions, train_run};
+pub use train::{Init, Progress, RunData, RunOutcome, RunState, TimeBudget, TrainOptions, train_run};

@@ -65,6 +65,29 @@ pub struct TrainOptions {
     /// clips from one room (an enrollment's) teach its background as part of each gesture.
     #[serde(default)] // runs saved before the option existed had none
     pub backdrop: f32,
+    /// A limit on this invocation's time, `None` for none: enrollment promises its user a
+    /// model within minutes on whatever machine they have.
+    #[serde(default)] // runs saved before the option existed had none
+    pub time_budget: Option<TimeBudget>,
+}
+
+/// How long a run may take: an epoch starts only if, at the mean pace of the invocation's
+/// epochs so far, it and `spare_epochs` more would end within `seconds` (the work that follows
+/// the run, such as enrollment's last epoch on every repetition). The first epoch always runs;
+/// the best epoch so far is kept, as when early stopping ends a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TimeBudget {
+    /// Seconds from the first epoch's start.
+    pub seconds: f64,
+    /// Epochs' worth of time kept for what follows.
+    pub spare_epochs: f64,
+}
+
+impl TimeBudget {
+    /// Whether another epoch fits, `epochs` of them having taken `elapsed_s`.
+    pub fn fits_another(&self, elapsed_s: f64, epochs: usize) -> bool {
+        epochs == 0 || elapsed_s + elapsed_s / epochs as f64 * (1.0 + self.spare_epochs) <= self.seconds
+    }
 }
 
 fn unit_weight() -> f32 {
@@ -91,6 +114,7 @@ impl Default for TrainOptions {
             neutral_weight: 1.0,
             average_tail: false,
             backdrop: 0.0,
+            time_budget: None,
         }
     }
 }
@@ -398,7 +422,12 @@ pub fn train_run(
     // invocation has a best epoch of its own (a resumed run's earlier best is not among them).
     let mut tail: Option<Vec<TensorFile>> = None;
 
-    while state.epochs_done < opts.epochs && state.bad_epochs < opts.patience.max(1) {
+    let mut epochs_run = 0usize;
+    while state.epochs_done < opts.epochs
+        && state.bad_epochs < opts.patience.max(1)
+        && opts.time_budget.is_none_or(|b| b.fits_another(started.elapsed().as_secs_f64(), epochs_run))
+    {
+        epochs_run += 1;
         let epoch = state.epochs_done + 1;
         let lr = cosine_lr(opts, epoch);
         let t0 = Instant::now();
@@ -489,6 +518,18 @@ pub fn train_run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_epoch_starts_only_if_it_and_the_spare_ones_fit_the_budget_at_the_pace_so_far() {
+        let b = TimeBudget { seconds: 180.0, spare_epochs: 1.0 };
+        assert!(b.fits_another(0.0, 0) && b.fits_another(500.0, 0), "the first epoch always runs");
+        // 16 s an epoch: after 8 (128 s) two more end at 160 s; after 9 (144 s) at 176 s; after 10 (160 s) past it.
+        assert!(b.fits_another(128.0, 8));
+        assert!(b.fits_another(144.0, 9));
+        assert!(!b.fits_another(160.0, 10));
+        assert!(!TimeBudget { spare_epochs: 0.0, ..b }.fits_another(170.0, 10));
+        assert!(TimeBudget { spare_epochs: 0.0, ..b }.fits_another(162.0, 10));
+    }
 
     #[test]
     fn the_neutral_weight_needs_a_neutral_class_and_a_positive_value() {

@@ -59,6 +59,10 @@ pub struct EnrollArgs {
     /// Most training epochs (early stopping on the held-out repetitions usually ends sooner).
     #[arg(long, default_value_t = 10)]
     epochs: usize,
+    /// Seconds the training may take (0: no limit): no epoch starts that would not leave time
+    /// for the last one on every repetition; the best epoch so far is kept.
+    #[arg(long, default_value_t = 170.0, value_name = "SECONDS")]
+    time_budget: f64,
     /// Peak learning rate of the fine-tuning.
     #[arg(long, default_value_t = 3e-4)]
     lr: f64,
@@ -202,6 +206,7 @@ fn enroll(a: EnrollArgs, gui: Option<super::window::Ready>) -> Result<()> {
         average_tail: a.average_epochs,
         backdrop: a.backdrop,
         base_mix: a.base_mix,
+        time_budget_s: a.time_budget.max(0.0),
         seed: a.seed,
         new_classes,
         ..EnrollOptions::default()
@@ -413,6 +418,12 @@ fn print_report(a: &EnrollArgs, report: &EnrollReport) -> Result<()> {
         },
         report.train_seconds
     );
+    if report.stopped_by_time_budget {
+        println!(
+            "(the time budget, --time-budget {:.0} s, ended the training: the best epoch so far is kept)",
+            a.time_budget
+        );
+    }
     if !report.calibration.is_empty() {
         println!("profile.toml, calibrated on your rest: {}", report.calibration.join("; "));
     }

@@ -238,6 +238,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         shards: a.shards.max(1),
         average_tail: false,
         backdrop: 0.0,
+        time_budget: None,
     };
     let kind = match a.split {
         Split::Subject => SplitKind::Subject,

@@ -362,8 +362,7 @@ pub fn enroll_model(
         last_epoch_on_every_repetition: gesture_held_out,
         base_mix: opts.base_mix,
         train_seconds,
-        stopped_by_time_budget: outcome.state.epochs_done < t_opts.epochs
-            && outcome.state.bad_epochs < t_opts.patience.max(1),
+        stopped_by_time_budget: outcome.out_of_time,
         calibration,
     };
     let rp = out.join("enroll.json");

@@ -189,6 +189,8 @@ pub struct RunOutcome {
     pub clips_per_s: f64,
     /// Epochs whose weights `best` is the mean of (1: the best epoch's own; see `average_tail`).
     pub averaged_epochs: usize,
+    /// Whether `time_budget` ended the run, before early stopping or the epoch limit did.
+    pub out_of_time: bool,
 }
 
 /// The run folder's files.
@@ -422,11 +424,12 @@ pub fn train_run(
     // invocation has a best epoch of its own (a resumed run's earlier best is not among them).
     let mut tail: Option<Vec<TensorFile>> = None;
 
-    let mut epochs_run = 0usize;
-    while state.epochs_done < opts.epochs
-        && state.bad_epochs < opts.patience.max(1)
-        && opts.time_budget.is_none_or(|b| b.fits_another(started.elapsed().as_secs_f64(), epochs_run))
-    {
+    let (mut epochs_run, mut out_of_time) = (0usize, false);
+    while state.epochs_done < opts.epochs && state.bad_epochs < opts.patience.max(1) {
+        if opts.time_budget.is_some_and(|b| !b.fits_another(started.elapsed().as_secs_f64(), epochs_run)) {
+            out_of_time = true;
+            break;
+        }
         epochs_run += 1;
         let epoch = state.epochs_done + 1;
         let lr = cosine_lr(opts, epoch);
@@ -512,7 +515,8 @@ pub fn train_run(
         best.save(config, &files.best())?;
     }
     let seconds = started.elapsed().as_secs_f64();
-    Ok(RunOutcome { state, best, seconds, clips_per_s: clips_seen as f64 / seconds.max(1e-9), averaged_epochs })
+    let clips_per_s = clips_seen as f64 / seconds.max(1e-9);
+    Ok(RunOutcome { state, best, seconds, clips_per_s, averaged_epochs, out_of_time })
 }
 
 #[cfg(test)]

@@ -1,5 +1,6 @@
 //! Training augmentation: a random `Augment` per clip (photometric jitter, small
-//! scale/shift/rotation, a flip half the time), applied by `facepilot-gestures`' warp.
+//! scale/shift/rotation, a flip half the time), applied by `facepilot-gestures`' warp; blobs of
+//! colour behind the face (`backdrop`); a camera's colours, filter and noise (`camera_look`).
 
 use facepilot_gestures::Augment;
 
@@ -107,6 +108,78 @@ pub fn backdrop(rng: &mut Rng, frames: &mut [f32], size: usize) {
     }
 }
 
+/// Gives a window of `frames` (`T × 3 × size × size`, normalised) a camera's look, the same in
+/// every frame but the noise: a saturation from washed out to vivid, a white-balance cast, a
+/// gamma, a soft lens or a sharpening filter, sensor noise. Our renderer draws every face through
+/// one ideal camera, and a real face's reading swings with each of these (a real smiling still
+/// reads `smile` 0.04–0.71 under ffmpeg's saturation, sharpening and brightness filters), so a
+/// model trained through many cameras has to read the face's shapes rather than its colours.
+pub fn camera_look(rng: &mut Rng, frames: &mut [f32], size: usize) {
+    let plane = size * size;
+    if size == 0 || frames.len() < 3 * plane {
+        return;
+    }
+    let saturation = rng.range(0.4, 1.7);
+    let gain: [f32; 3] = std::array::from_fn(|_| rng.range(0.88, 1.12));
+    let gamma = rng.range(0.7f32.ln(), 1.4f32.ln()).exp();
+    // Negative: a blur of that strength; positive: an unsharp mask.
+    let filter = match rng.below(3) {
+        0 => -rng.range(0.3, 1.0),
+        1 => rng.range(0.3, 1.5),
+        _ => 0.0,
+    };
+    let noise = if rng.chance(0.6) { rng.range(0.0, 0.03) } else { 0.0 };
+    let (mean, std) = (facepilot_gestures::MEAN, facepilot_gestures::STD);
+    let mut soft = vec![0f32; plane];
+    for frame in frames.chunks_exact_mut(3 * plane) {
+        for i in 0..plane {
+            let rgb: [f32; 3] = std::array::from_fn(|ch| (frame[ch * plane + i] * std[ch] + mean[ch]) * gain[ch]);
+            let grey = 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2];
+            for (ch, v) in rgb.iter().enumerate() {
+                frame[ch * plane + i] = (grey + saturation * (v - grey)).clamp(0.0, 1.0).powf(gamma);
+            }
+        }
+        for p in frame.chunks_exact_mut(plane) {
+            if filter != 0.0 {
+                blur3(p, &mut soft, size);
+                let a = filter.abs();
+                for (v, &b) in p.iter_mut().zip(&soft) {
+                    *v = if filter < 0.0 { *v + a * (b - *v) } else { *v + a * (*v - b) };
+                }
+            }
+            if noise > 0.0 {
+                for v in p.iter_mut() {
+                    *v += noise * rng.normal();
+                }
+            }
+        }
+        for (ch, p) in frame.chunks_exact_mut(plane).enumerate() {
+            for v in p.iter_mut() {
+                *v = (v.clamp(0.0, 1.0) - mean[ch]) / std[ch];
+            }
+        }
+    }
+}
+
+/// `out` = `p` (one `size × size` plane) blurred by the 3 × 3 binomial kernel, edges clamped.
+fn blur3(p: &[f32], out: &mut [f32], size: usize) {
+    let at = |x: isize, y: isize| {
+        let c = |v: isize| v.clamp(0, size as isize - 1) as usize;
+        p[c(y) * size + c(x)]
+    };
+    for y in 0..size as isize {
+        for x in 0..size as isize {
+            let mut sum = 0.0;
+            for (dy, wy) in [(-1, 1.0), (0, 2.0), (1, 1.0)] {
+                for (dx, wx) in [(-1, 1.0), (0, 2.0), (1, 1.0)] {
+                    sum += wy * wx * at(x + dx, y + dy);
+                }
+            }
+            out[y as usize * size + x as usize] = sum / 16.0;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -140,5 +213,44 @@ mod tests {
             }
         }
         assert!(painted_any, "no blob painted in 32 draws");
+    }
+
+    #[test]
+    fn a_camera_look_keeps_a_window_in_range_and_its_frames_alike() {
+        let (size, t) = (24, 2);
+        let plane = size * size;
+        let mean = facepilot_gestures::MEAN;
+        let std = facepilot_gestures::STD;
+        // A face-like window: the same gradient in both frames, a skin tone.
+        let mut base = vec![0f32; t * 3 * plane];
+        for f in 0..t {
+            for ch in 0..3 {
+                for i in 0..plane {
+                    let v = [0.8, 0.6, 0.5][ch] * (0.5 + 0.5 * (i % size) as f32 / size as f32);
+                    base[f * 3 * plane + ch * plane + i] = (v - mean[ch]) / std[ch];
+                }
+            }
+        }
+        let mut changed = 0;
+        for seed in 0..16 {
+            let mut frames = base.clone();
+            camera_look(&mut Rng::new(seed), &mut frames, size);
+            for (ch, p) in frames.chunks_exact(plane).enumerate() {
+                let ch = ch % 3;
+                for &v in p {
+                    let raw = v * std[ch] + mean[ch];
+                    assert!((-1e-5..=1.0 + 1e-5).contains(&raw), "seed {seed}: {raw} out of range");
+                }
+            }
+            // Both frames had the same look: their channels' means differ by the noise alone.
+            for ch in 0..3 {
+                let mean_of =
+                    |f: usize| frames[f * 3 * plane + ch * plane..][..plane].iter().sum::<f32>() / plane as f32;
+                let diff = (mean_of(0) - mean_of(1)).abs();
+                assert!(diff < 0.05, "seed {seed}: channel {ch}'s means differ by {diff}");
+            }
+            changed += (frames.iter().zip(&base).map(|(a, b)| (a - b).abs()).sum::<f32>() > 1.0) as usize;
+        }
+        assert!(changed >= 15, "only {changed} of 16 looks changed the window");
     }
 }

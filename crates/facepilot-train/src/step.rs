@@ -21,6 +21,8 @@ pub struct Variation {
     pub idle_windows: f32,
     /// [`TrainOptions::backdrop`](crate::TrainOptions::backdrop).
     pub backdrop: f32,
+    /// [`TrainOptions::camera_look`](crate::TrainOptions::camera_look).
+    pub camera_look: f32,
 }
 
 /// Writes the normalised, augmented windows of `idx` and their labels.
@@ -32,7 +34,7 @@ pub fn fill_batch(
     rng_seed: u64,
     train: bool,
 ) -> (Vec<f32>, Vec<i64>) {
-    let Variation { augment, idle_windows, backdrop } = variation;
+    let Variation { augment, idle_windows, backdrop, camera_look } = variation;
     let s = set.size;
     let neutral = set.classes.iter().position(|c| c == "neutral");
     let per = sampling.frames * 3 * s * s;
@@ -60,6 +62,9 @@ pub fn fill_batch(
             // Drawn only when on, so that runs without it draw what they always did.
             if train && backdrop > 0.0 && rng.chance(backdrop) {
                 augment::backdrop(&mut rng, dst, s);
+            }
+            if train && camera_look > 0.0 && rng.chance(camera_look) {
+                augment::camera_look(&mut rng, dst, s);
             }
             label as i64
         })

@@ -65,6 +65,10 @@ pub struct TrainOptions {
     /// clips from one room (an enrollment's) teach its background as part of each gesture.
     #[serde(default)] // runs saved before the option existed had none
     pub backdrop: f32,
+    /// Share of training windows seen through another camera's colours, filter and noise
+    /// (`augment::camera_look`): our faces are all drawn through one ideal camera.
+    #[serde(default)] // runs saved before the option existed had none
+    pub camera_look: f32,
     /// A limit on this invocation's time, `None` for none: enrollment promises its user a
     /// model within minutes on whatever machine they have.
     #[serde(default)] // runs saved before the option existed had none
@@ -114,6 +118,7 @@ impl Default for TrainOptions {
             neutral_weight: 1.0,
             average_tail: false,
             backdrop: 0.0,
+            camera_look: 0.0,
             time_budget: None,
         }
     }
@@ -446,7 +451,12 @@ pub fn train_run(
                 set,
                 sampling,
                 &idx,
-                Variation { augment: opts.augment, idle_windows: opts.idle_windows, backdrop: opts.backdrop },
+                Variation {
+                    augment: opts.augment,
+                    idle_windows: opts.idle_windows,
+                    backdrop: opts.backdrop,
+                    camera_look: opts.camera_look,
+                },
                 opts.seed ^ ((epoch as u64) << 32 | step as u64),
                 true,
             );

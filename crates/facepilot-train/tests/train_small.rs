@@ -56,6 +56,7 @@ fn a_short_training_run_rises_well_above_chance_resumes_where_it_stopped_and_fin
         neutral_weight: 1.0,
         average_tail: false,
         backdrop: 0.0,
+        camera_look: 0.0,
         time_budget: None,
     };
     let train: Vec<usize> = (0..set.clips.len()).collect();

@@ -89,12 +89,12 @@ pub struct EnrollArgs {
     average_epochs: bool,
     /// Share of training windows given blobs of colour around the face, in the face's own colour
     /// or another: things behind you that the room you enrolled in did not have (0: none)
-    #[arg(long, default_value_t = 0.5, value_parser = share)]
+    #[arg(long, default_value_t = 0.5, value_parser = super::share)]
     backdrop: f32,
     /// Share of the starting model's weights in the personal model's, the fine-tuned ones' being
     /// the rest (0: the fine-tuned weights alone). 0.5 kept a synthetic face's rest in another room
     /// from firing, but lost much of what a real face's short enrollment taught (docs/enroll.md)
-    #[arg(long, default_value_t = 0.0, value_parser = share)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::share)]
     base_mix: f32,
     /// Seed of the synthetic actor's behaviour, replay and training.
     #[arg(long, default_value_t = 0)]
@@ -125,15 +125,6 @@ pub struct EnrollArgs {
     window: super::window::WindowArgs,
     #[command(flatten)]
     common: super::Common,
-}
-
-/// A share of 0–1 (`--backdrop`, `--base-mix`).
-fn share(s: &str) -> std::result::Result<f32, String> {
-    match s.parse::<f32>() {
-        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
-        Ok(v) => Err(format!("{v} is not a share between 0 and 1")),
-        Err(e) => Err(format!("{s:?} is not a number: {e}")),
-    }
 }
 
 /// The frame source a `--from` recording is played through.

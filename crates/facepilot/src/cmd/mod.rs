@@ -54,6 +54,15 @@ pub fn seconds(text: &str) -> Result<f64, String> {
     }
 }
 
+/// A share of 0–1 (`enroll --backdrop`, `--base-mix`, `train --camera-look`).
+pub fn share(s: &str) -> std::result::Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        Ok(v) => Err(format!("{v} is not a share between 0 and 1")),
+        Err(e) => Err(format!("{s:?} is not a number: {e}")),
+    }
+}
+
 /// How to reach a robot: shared by `send`, `control` and `demo`.
 #[derive(Args, Debug, Clone)]
 pub struct Link {

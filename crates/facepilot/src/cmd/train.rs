@@ -103,6 +103,11 @@ pub struct TrainArgs {
     /// gesture only when surer of it (fewer commands at rest, at some cost in missed gestures).
     #[arg(long, default_value_t = 1.0)]
     neutral_weight: f32,
+    /// Share of training windows seen as another camera would give them: saturation, white
+    /// balance, gamma, blur or sharpening and noise drawn anew for each (our faces are drawn
+    /// through one ideal camera; real ones come through many). 0 = none.
+    #[arg(long, default_value_t = 0.0, value_parser = super::share)]
+    camera_look: f32,
     #[command(flatten)]
     common: Common,
 }
@@ -238,6 +243,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         shards: a.shards.max(1),
         average_tail: false,
         backdrop: 0.0,
+        camera_look: a.camera_look,
         time_budget: None,
     };
     let kind = match a.split {

@@ -4,7 +4,8 @@
 //!
 //! - **Where to look.** While a face is tracked, the detector looks at a square around it (the
 //!   face fills about half of it, where the short-range model is surest), then, if the face is
-//!   not there, at the whole frame. With no face tracked, the whole frame.
+//!   not there, at the whole frame. With no face tracked, the whole frame, and a face it is
+//!   unsure of gets a second, closer look ([`FaceFinder::closer_look`]).
 //! - **Which face.** The tracked one, as long as it was seen within `takeover_ms` (the face-lost
 //!   time): another face in view takes over only once it is lost. A new track takes the largest
 //!   face (the person nearest the camera) that the detector is surer of ([`START_SCORE`]).
@@ -79,8 +80,9 @@ pub const CENTRE_BELOW_EYES: f32 = 0.082;
 
 /// The detector's score a face needs to start a track (one already tracked needs only the
 /// detector's own 0.5): on 24 people-free photographs (scikit-image's data images) the whole
-/// frame's best false face scored 0.56, while real faces score 0.79 or more once tracked and
-/// 0.6–0.95 in a whole frame.
+/// frame's best false face scored 0.56 played as a video, 0.60 at the photograph's own size,
+/// while real faces score 0.79 or more once tracked and 0.6–0.95 in a whole frame (those under
+/// it get [`FaceFinder::closer_look`]).
 pub const START_SCORE: f32 = 0.65;
 
 /// The crop a detection calls for, before smoothing: centre and side.
@@ -178,9 +180,19 @@ impl FaceFinder {
             None => {
                 self.views += 1;
                 let all = self.detector.detect(rgb, w, h, Square::around(w, h));
-                all.into_iter()
+                let sure = all
+                    .iter()
                     .filter(|d| d.face.score >= START_SCORE)
                     .max_by(|a, b| (a.face.w * a.face.h).total_cmp(&(b.face.w * b.face.h)))
+                    .copied();
+                match (sure, all.first()) {
+                    (Some(d), _) => Some(d),
+                    (None, Some(unsure)) => {
+                        self.views += 1;
+                        self.closer_look(rgb, w, h, unsure)
+                    }
+                    (None, None) => None,
+                }
             }
         };
         let d = hit?;
@@ -204,6 +216,20 @@ impl FaceFinder {
         };
         self.track = Some(t);
         Some(Found { detection: d, crop: t.crop() })
+    }
+}
+
+impl FaceFinder {
+    /// A second look at a face the whole frame's view was unsure of (the detector's 0.5 up to
+    /// [`START_SCORE`]), in the square a tracked face is looked for in (twice its crop, where the
+    /// short-range model is surest): the same face, found there at `START_SCORE` or more, starts
+    /// a track. A face cut by the frame's edge as it comes into view scores 0.59–0.65 in the
+    /// whole frame and 0.70–0.90 up close; the false faces of the people-free photographs
+    /// (0.58 and 0.60 in the whole frame) are not found up close at all.
+    fn closer_look(&mut self, rgb: &[u8], w: usize, h: usize, unsure: &Detection) -> Option<Detection> {
+        let (cx, cy, side) = aligned(unsure);
+        let near = self.detector.detect(rgb, w, h, Square { x: cx - side, y: cy - side, side: 2.0 * side });
+        matching(&near, &unsure.face).filter(|d| d.face.score >= START_SCORE)
     }
 }
 

@@ -1,5 +1,6 @@
 //! The face front end: BlazeFace and the alignment on real stills (upright and rolled ±30°),
-//! the tracked face among several, no box on faceless frames, and the face-lost `STOP` on a cut.
+//! a face cut by the frame's edge, the tracked face among several, no box on faceless frames,
+//! and the face-lost `STOP` on a cut.
 
 use std::path::{Path, PathBuf};
 
@@ -144,6 +145,42 @@ fn shared_the_tracked_face_keeps_control_among_several() {
     }
     let taken_at = taken_at.expect("another face takes over");
     assert!(taken_at - (t0 - 33_333) > 300_000, "not before the tracked face counts as lost");
+}
+
+/// `rgb` moved `dx` px to the left, grey where the picture has left.
+fn shifted_left(rgb: &[u8], w: usize, h: usize, dx: usize) -> Vec<u8> {
+    let mut out = vec![90u8; rgb.len()];
+    for y in 0..h {
+        let row = &rgb[y * w * 3..(y + 1) * w * 3];
+        out[y * w * 3..][..(w - dx) * 3].copy_from_slice(&row[dx * 3..]);
+    }
+    out
+}
+
+#[test]
+#[ignore = "needs ../shared"]
+fn shared_a_face_coming_in_at_the_frames_edge_starts_a_track_after_a_closer_look() {
+    // The surprised face with 42 % of its picture out of view at the left, as a person walking
+    // in shows it: the whole frame's view is unsure of it (under the score a track starts at).
+    let (rgb, w, h) = still("posed_surprise.jpg");
+    let cut = shifted_left(&rgb, w, h, w * 42 / 100);
+    let mut d = BlazeFace::new().unwrap();
+    let whole = best(&mut d, &cut, w, h).expect("the whole frame's view sees something");
+    assert!(
+        whole.face.score < facepilot_vision::face::START_SCORE,
+        "the whole view alone would start a track ({}): the test no longer tests the closer look",
+        whole.face.score
+    );
+    let mut f = FaceFinder::new(300).unwrap();
+    let found = f.find(&cut, w, h, 0).expect("the closer look finds the face");
+    assert_eq!(f.views, 2);
+    assert!(found.detection.face.iou(&whole.face) > 0.5, "{:?} vs {:?}", found.detection.face, whole.face);
+    // The eye still in view is where the still's hand-set eye went (the other is out of view).
+    let (_, (rx, ry)) = found.detection.eyes();
+    let (l, r) = (EYES[0].1, EYES[0].2);
+    let dx = (w * 42 / 100) as f32;
+    let tol = 0.15 * (r.0 - l.0);
+    assert!(((rx - (r.0 - dx)).powi(2) + (ry - r.1).powi(2)).sqrt() < tol, "the eye in view at {rx},{ry}");
 }
 
 fn pipeline() -> Pipeline {

@@ -14,6 +14,7 @@
 //! window = 5
 //! cooldown_ms = 400                       # no repeat of the same gesture's event within this
 //! face_lost_ms = 300                      # no face this long → STOP
+//! release = 0.9                           # a tap goes on while top at this share of its threshold
 //!
 //! [thresholds]
 //! wink = 0.8
@@ -74,11 +75,15 @@ pub struct EventSettings {
     pub face_lost_ms: u64,
     /// How long a gesture named in `[supersede]` waits for the gesture that supersedes it, ms.
     pub confirm_ms: u64,
+    /// A tap under way goes on while it is the top class at this share of its threshold or
+    /// more in a frame of the window (default 0.9): a gesture whose probability wavers just
+    /// under its threshold mid-way is one gesture, not two; 1 ends it where its votes end.
+    pub release: f32,
 }
 
 impl Default for EventSettings {
     fn default() -> Self {
-        Self { threshold: 0.7, votes: 3, window: 5, cooldown_ms: 400, face_lost_ms: 300, confirm_ms: 400 }
+        Self { threshold: 0.7, votes: 3, window: 5, cooldown_ms: 400, face_lost_ms: 300, confirm_ms: 400, release: 0.9 }
     }
 }
 
@@ -236,6 +241,9 @@ impl Profile {
         if e.window == 0 || e.votes == 0 || e.votes > e.window {
             return Err(format!("[events] votes = {} must be between 1 and window = {}", e.votes, e.window));
         }
+        if !(e.release > 0.0 && e.release <= 1.0) {
+            return Err(format!("[events] release = {} is not a share of the threshold in (0, 1]", e.release));
+        }
         Ok(())
     }
 
@@ -297,6 +305,8 @@ mod tests {
         assert!(e.contains("neutral"), "{e}");
         let e = Profile::parse("[events]\nvotes = 9\nwindow = 3\n", "p.toml").unwrap_err().to_string();
         assert!(e.contains("votes"), "{e}");
+        let e = Profile::parse("[events]\nrelease = 0\n", "p.toml").unwrap_err().to_string();
+        assert!(e.contains("release = 0"), "{e}");
         let e = Profile::parse("[bindings\n", "p.toml").unwrap_err().to_string();
         assert!(e.contains("p.toml"), "{e}");
     }

@@ -1,5 +1,6 @@
 //! From per-frame class probabilities to gesture events: a per-gesture probability threshold,
-//! N-of-M frame voting, tap (once per gesture) or hold (repeat while held) triggers, a
+//! N-of-M frame voting, tap (once per gesture, which goes on while it stays the top class at
+//! 90 % of its threshold, `release`) or hold (repeat while held) triggers, a
 //! cool-down, a confirmation wait for gestures whose start looks like another's (`[supersede]`),
 //! and the face-lost rule (no face for `face_lost_ms` → `STOP`). Every event
 //! carries its frame's capture time, so latency can be measured end to end.
@@ -65,6 +66,9 @@ pub struct EventEngine {
     cooldown_us: u64,
     face_lost_us: u64,
     history: VecDeque<Option<usize>>,
+    /// Per frame of the window, the top class if it stands at `release` of its threshold or more.
+    under_way: VecDeque<Option<usize>>,
+    release: f32,
     active: Option<usize>,
     last_fired: BTreeMap<usize, u64>,
     /// Per class, the last frame time it had a vote (to know a superseder is still under way).
@@ -93,6 +97,8 @@ impl EventEngine {
             cooldown_us: e.cooldown_ms * 1000,
             face_lost_us: e.face_lost_ms * 1000,
             history: VecDeque::new(),
+            under_way: VecDeque::new(),
+            release: e.release,
             active: None,
             last_fired: BTreeMap::new(),
             last_voted: vec![None; classes.len()],
@@ -136,15 +142,19 @@ impl EventEngine {
             self.pending = None;
         }
         let top = argmax(probs);
-        let vote = (Some(top) != self.neutral && top < self.thresholds.len() && probs[top] >= self.thresholds[top])
-            .then_some(top);
+        let gesture = Some(top) != self.neutral && top < self.thresholds.len();
+        let vote = (gesture && probs[top] >= self.thresholds[top]).then_some(top);
+        let going_on = (gesture && probs[top] >= self.release * self.thresholds[top]).then_some(top);
         self.history.push_back(vote);
+        self.under_way.push_back(going_on);
         while self.history.len() > self.window {
             self.history.pop_front();
+            self.under_way.pop_front();
         }
-        // A gesture has ended once no frame of the window votes for it.
+        // A gesture has ended once no frame of the window shows it going on (top, at `release`
+        // of its threshold): one that wavers under its threshold mid-way does not start again.
         if let Some(a) = self.active
-            && !self.history.iter().any(|v| *v == Some(a))
+            && !self.under_way.iter().any(|v| *v == Some(a))
         {
             self.active = None;
         }
@@ -301,6 +311,28 @@ mod tests {
         s.extend(vec![(0, 0.9); 12]);
         s.extend(vec![(1, 0.9); 8]);
         assert_eq!(run(&mut EventEngine::new(&Profile::default(), &classes()), &s).len(), 2);
+    }
+
+    #[test]
+    fn a_tap_that_wavers_under_its_threshold_mid_way_fires_once() {
+        // A puff at 0.8, then 0.65 for 15 frames (under the 0.7 threshold by less than a tenth,
+        // still the top class, longer than the window and the cool-down), then 0.8 again: one
+        // gesture (82011's enrolled puff did this and fired twice).
+        let wavering = |low: f32| {
+            let mut s = vec![(0, 0.9); 5];
+            s.extend(vec![(7, 0.8); 8]);
+            s.extend(vec![(7, low); 15]);
+            s.extend(vec![(7, 0.8); 8]);
+            s.extend(vec![(0, 0.9); 10]);
+            s
+        };
+        assert_eq!(run(&mut EventEngine::new(&Profile::default(), &classes()), &wavering(0.65)).len(), 1);
+        // Further under it, the puff has ended and the next rise is a new one; with `release`
+        // 1 (the threshold itself) the small waver ended it too.
+        assert_eq!(run(&mut EventEngine::new(&Profile::default(), &classes()), &wavering(0.6)).len(), 2);
+        let mut strict = Profile::default();
+        strict.events.release = 1.0;
+        assert_eq!(run(&mut EventEngine::new(&strict, &classes()), &wavering(0.65)).len(), 2);
     }
 
     #[test]

@@ -53,6 +53,14 @@ pub enum Event {
     },
 }
 
+/// One frame of the voting window: its top class where it is under way (at `release` of its
+/// threshold; `None` for neutral or under that), and whether it votes for it (at its threshold).
+#[derive(Debug, Clone, Copy)]
+struct Reading {
+    going_on: Option<usize>,
+    vote: bool,
+}
+
 /// The event stage for one profile.
 #[derive(Debug, Clone)]
 pub struct EventEngine {
@@ -65,9 +73,8 @@ pub struct EventEngine {
     window: usize,
     cooldown_us: u64,
     face_lost_us: u64,
-    history: VecDeque<Option<usize>>,
-    /// Per frame of the window, the top class if it stands at `release` of its threshold or more.
-    under_way: VecDeque<Option<usize>>,
+    /// The window's frames, oldest first.
+    history: VecDeque<Reading>,
     release: f32,
     active: Option<usize>,
     last_fired: BTreeMap<usize, u64>,
@@ -97,7 +104,6 @@ impl EventEngine {
             cooldown_us: e.cooldown_ms * 1000,
             face_lost_us: e.face_lost_ms * 1000,
             history: VecDeque::new(),
-            under_way: VecDeque::new(),
             release: e.release,
             active: None,
             last_fired: BTreeMap::new(),
@@ -143,24 +149,24 @@ impl EventEngine {
         }
         let top = argmax(probs);
         let gesture = Some(top) != self.neutral && top < self.thresholds.len();
-        let vote = (gesture && probs[top] >= self.thresholds[top]).then_some(top);
-        let going_on = (gesture && probs[top] >= self.release * self.thresholds[top]).then_some(top);
-        self.history.push_back(vote);
-        self.under_way.push_back(going_on);
+        let reading = Reading {
+            going_on: (gesture && probs[top] >= self.release * self.thresholds[top]).then_some(top),
+            vote: gesture && probs[top] >= self.thresholds[top],
+        };
+        self.history.push_back(reading);
         while self.history.len() > self.window {
             self.history.pop_front();
-            self.under_way.pop_front();
         }
         // A gesture has ended once no frame of the window shows it going on (top, at `release`
         // of its threshold): one that wavers under its threshold mid-way does not start again.
         if let Some(a) = self.active
-            && !self.under_way.iter().any(|v| *v == Some(a))
+            && !self.history.iter().any(|r| r.going_on == Some(a))
         {
             self.active = None;
         }
-        let Some(g) = vote else { return out };
+        let Some(g) = reading.going_on.filter(|_| reading.vote) else { return out };
         self.last_voted[g] = Some(captured_at_us);
-        let count = self.history.iter().filter(|v| **v == Some(g)).count();
+        let count = self.history.iter().filter(|r| r.vote && r.going_on == Some(g)).count();
         if count < self.votes {
             return out;
         }
@@ -363,6 +369,20 @@ mod tests {
         // Never seen at all counts as lost.
         let mut e = EventEngine::new(&Profile::default(), &classes());
         assert!(matches!(e.on_face(None, 1), Some(Event::FaceLost { .. })));
+    }
+
+    #[test]
+    fn after_the_face_is_lost_the_window_is_as_long_as_before() {
+        // No cool-down: a smile, 6 frames of rest (more than the 5-frame window), a smile again
+        // are two taps, before a face-lost and after it.
+        let mut p = Profile::default();
+        p.events.cooldown_ms = 0;
+        let two = runs(&[(1, 0.9, 8), (0, 0.9, 6), (1, 0.9, 8)]);
+        let mut e = EventEngine::new(&p, &classes());
+        assert_eq!(run(&mut e, &two).len(), 2);
+        assert!(matches!(e.on_face(None, 1), Some(Event::FaceLost { .. })));
+        assert!(matches!(e.on_face(Some(2), 2), Some(Event::FaceBack { .. })));
+        assert_eq!(run(&mut e, &two).len(), 2);
     }
 
     /// Runs of `(class, probability, frames)`, one after the other.

@@ -185,14 +185,11 @@ impl FaceFinder {
                     .filter(|d| d.face.score >= START_SCORE)
                     .max_by(|a, b| (a.face.w * a.face.h).total_cmp(&(b.face.w * b.face.h)))
                     .copied();
-                match (sure, all.first()) {
-                    (Some(d), _) => Some(d),
-                    (None, Some(unsure)) => {
-                        self.views += 1;
-                        self.closer_look(rgb, w, h, unsure)
-                    }
-                    (None, None) => None,
-                }
+                sure.or_else(|| {
+                    let unsure = all.first()?;
+                    self.views += 1;
+                    self.closer_look(rgb, w, h, unsure)
+                })
             }
         };
         let d = hit?;

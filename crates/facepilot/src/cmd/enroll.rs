@@ -61,7 +61,7 @@ pub struct EnrollArgs {
     epochs: usize,
     /// Seconds the training may take (0: no limit): no epoch starts that would not leave time
     /// for the last one on every repetition; the best epoch so far is kept.
-    #[arg(long, default_value_t = 170.0, value_name = "SECONDS")]
+    #[arg(long, default_value_t = 170.0, value_name = "SECONDS", value_parser = super::seconds)]
     time_budget: f64,
     /// Peak learning rate of the fine-tuning.
     #[arg(long, default_value_t = 3e-4)]
@@ -197,7 +197,7 @@ fn enroll(a: EnrollArgs, gui: Option<super::window::Ready>) -> Result<()> {
         average_tail: a.average_epochs,
         backdrop: a.backdrop,
         base_mix: a.base_mix,
-        time_budget_s: a.time_budget.max(0.0),
+        time_budget_s: a.time_budget,
         seed: a.seed,
         new_classes,
         ..EnrollOptions::default()

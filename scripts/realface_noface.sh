@@ -6,13 +6,14 @@
 # (`frames:DIR@1`). Prints, for each, the frames given a face box and the commands sent; both
 # must be none (the real-face issue's target: a face in at most 5 % of the frames without one).
 #
-#   scripts/realface_noface.sh [--model DIR] [--calibrate S] [--shared DIR] [--keep DIR]
+#   scripts/realface_noface.sh [--model DIR] [--calibrate S] [--keep DIR]
 #
 # Needs scikit-image for its pictures (`pip install scikit-image`; scripts/setup.sh does not
 # install it: nothing else needs it). --keep DIR keeps the pictures, the video and the scores;
 # FACEPILOT_BIN picks the binary.
 set -euo pipefail
 help_lines=13
+needs_shared=0
 # shellcheck source=scripts/realface_args.sh
 source "$(dirname "$0")/realface_args.sh"
 data=$(python3 -c 'import os, skimage; print(os.path.join(os.path.dirname(skimage.__file__), "data"))' 2>/dev/null) ||

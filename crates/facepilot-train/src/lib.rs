@@ -4,9 +4,11 @@
 //! from its clips), [`step`] (a batch, its weighted loss and sharded gradients, an Adam step),
 //! [`pretrain`] (frame pre-training), [`train`] (one run: epochs, early stopping, checkpoints),
 //! [`metrics`] (`metrics.csv`), [`predict`] (a model's logits on the evaluation windows),
-//! [`cv`] (folds, hold-outs and k-fold cross-validation), [`eval`] (the report), [`plot`]
+//! [`cv`] (folds, hold-outs and k-fold cross-validation), [`eval`] (the report), [`adapt`]
+//! (BatchNorm statistics measured again on real faces), [`plot`]
 //! (confusion matrix, training curves, per-class bars and latency histograms as PNG, by plotters), [`error`].
 
+pub mod adapt;
 pub mod clips;
 pub mod cv;
 pub mod error;

@@ -29,6 +29,9 @@ enum Command {
     /// Personal enrollment: a guided session of your own gestures (or a labelled recording)
     /// fine-tunes a model of your face, with a profile calibrated on your rest.
     Enroll(cmd::enroll::EnrollArgs),
+    /// Measure a model's BatchNorm statistics again on real faces (photographs, recordings; no
+    /// labels) mixed with drawn ones: a model for real cameras.
+    Adapt(cmd::adapt::AdaptArgs),
     /// Evaluate a model on a data folder: accuracy, per-class table, confusion matrix, curves.
     Eval(cmd::eval::EvalArgs),
     /// Score a labelled recording (a real video): face found, commands right, wrong and
@@ -65,6 +68,7 @@ fn main() -> std::process::ExitCode {
         Command::Gen(a) => cmd::generate::run(a),
         Command::Train(a) => cmd::train::run(a),
         Command::Enroll(a) => cmd::enroll::run(a),
+        Command::Adapt(a) => cmd::adapt::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::EvalVideo(a) => cmd::eval_video::run(a),
         Command::Sim(a) => cmd::sim::run(a),

@@ -1,5 +1,6 @@
 //! One module per subcommand, plus the flags they share.
 
+pub mod adapt;
 pub mod bench;
 pub mod bench_faults;
 pub mod bench_live;

@@ -79,11 +79,20 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> DataError + '_ {
     move |source| DataError::Io { path: path.to_path_buf(), source }
 }
 
-fn is_frame(p: &Path) -> bool {
+/// Whether `p` names a PNG or JPEG file, by its extension (any case).
+pub fn is_picture(p: &Path) -> bool {
     matches!(
         p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(),
         Some("png" | "jpg" | "jpeg")
     )
+}
+
+/// The PNG and JPEG files in `dir`, in natural order (`2.png` before `10.png`).
+pub fn pictures_in(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> =
+        std::fs::read_dir(dir)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| is_picture(p)).collect();
+    files.sort_by(|a, b| crate::natural::natural_path_cmp(a, b));
+    Ok(files)
 }
 
 fn read_subjects(root: &Path) -> Result<HashMap<String, String>, DataError> {
@@ -162,14 +171,13 @@ pub fn load(root: &Path, classes: Option<&[String]>, min_frames: usize) -> Resul
             .collect();
         clip_dirs.sort_by(|a, b| crate::natural::natural_path_cmp(a, b));
         for cd in clip_dirs {
-            let mut frames: Vec<PathBuf> = match std::fs::read_dir(&cd) {
-                Ok(rd) => rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| is_frame(p)).collect(),
+            let frames = match pictures_in(&cd) {
+                Ok(frames) => frames,
                 Err(e) => {
                     skipped.push((cd, format!("unreadable: {e}")));
                     continue;
                 }
             };
-            frames.sort_by(|a, b| crate::natural::natural_path_cmp(a, b));
             if frames.is_empty() {
                 skipped.push((cd, "no frames".into()));
                 continue;

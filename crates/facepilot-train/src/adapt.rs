@@ -22,7 +22,8 @@ use facepilot_model::{Gba, GbaConfig};
 use crate::error::{Result, TrainError};
 
 /// Batches before the snapshots start being averaged: by then the trained statistics weigh
-/// 0.9²⁰ ≈ 12 % in burn's running average, and nothing once averaged over the rest.
+/// 0.9²¹ ≈ 11 % in burn's running average, and about 1.4 % once averaged over the 80 snapshots
+/// after it (the default 100 batches).
 pub const WARM_UP: usize = 20;
 
 /// How the statistics are measured.
@@ -64,8 +65,8 @@ impl FramePool {
     }
 
     fn draw<'a>(&'a self, rng: &mut Rng) -> &'a [u8] {
-        let full: Vec<&Vec<Vec<u8>>> = self.groups.iter().filter(|g| !g.is_empty()).collect();
-        let g = full[rng.below(full.len())];
+        let full = || self.groups.iter().filter(|g| !g.is_empty());
+        let g = full().nth(rng.below(full().count())).expect("a group with frames");
         &g[rng.below(g.len())]
     }
 }

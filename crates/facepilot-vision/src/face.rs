@@ -236,8 +236,9 @@ impl Track {
     }
 }
 
-/// The detection that is the tracked face: the one overlapping its last box most, if enough.
-fn matching(found: &[Detection], last: &FaceBox) -> Option<Detection> {
+/// The detection in `found` that is the face last seen at `last` (a tracked face, or one looked
+/// at again): the one overlapping that box most, if enough.
+pub fn matching(found: &[Detection], last: &FaceBox) -> Option<Detection> {
     found
         .iter()
         .map(|d| (d.face.iou(last), d))

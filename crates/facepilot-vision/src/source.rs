@@ -200,18 +200,8 @@ impl FolderSource {
     /// Lists `dir`, whose frames were taken at `rate` FPS; paced at 30 FPS when `pace` is real
     /// time.
     pub fn open(dir: &Path, rate: f32, pace: Pace) -> Result<Self, SourceError> {
-        let rd =
-            std::fs::read_dir(dir).map_err(|e| SourceError::Io { path: dir.to_path_buf(), message: e.to_string() })?;
-        let mut files: Vec<PathBuf> = rd
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| {
-                matches!(
-                    p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(),
-                    Some("png" | "jpg" | "jpeg")
-                )
-            })
-            .collect();
-        files.sort_by(|a, b| facepilot_data::natural::natural_path_cmp(a, b));
+        let files = facepilot_data::dataset::pictures_in(dir)
+            .map_err(|e| SourceError::Io { path: dir.to_path_buf(), message: e.to_string() })?;
         if files.is_empty() {
             return Err(SourceError::Io { path: dir.to_path_buf(), message: "no PNG or JPEG frames in it".into() });
         }

@@ -10,11 +10,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use facepilot_data::clip::ClipSpec;
+use facepilot_data::dataset::{is_picture, pictures_in};
 use facepilot_data::rng::Rng;
 use facepilot_gestures::{CLASSES, Square, crop_resize};
 use facepilot_train::adapt::{AdaptOptions, FramePool, WARM_UP, adapt_batchnorm};
 use facepilot_vision::blazeface::{BlazeFace, Detection};
-use facepilot_vision::face::{FaceFinder, START_SCORE, aligned};
+use facepilot_vision::face::{FaceFinder, START_SCORE, aligned, matching};
 use facepilot_vision::{Pace, SourceOptions};
 use serde::Serialize;
 
@@ -81,13 +82,6 @@ struct Record<'a> {
     seed: u64,
 }
 
-fn is_photo(p: &Path) -> bool {
-    matches!(
-        p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(),
-        Some("png" | "jpg" | "jpeg")
-    )
-}
-
 /// Every face of a photograph the detector is sure of, one crop each. The short-range detector
 /// sees a 128-pixel view: the whole picture, then halves of it overlapping by half, find the
 /// small faces of a group too; each face is then looked at again in the square a tracked face
@@ -121,11 +115,7 @@ fn photo_faces(path: &Path, size: usize, detector: &mut BlazeFace) -> Result<Vec
         .map(|d| {
             let (cx, cy, side) = aligned(d);
             let near = detector.detect(&rgb, w, h, Square { x: cx - side, y: cy - side, side: 2.0 * side });
-            let best = near
-                .into_iter()
-                .filter(|n| n.face.iou(&d.face) > 0.3)
-                .max_by(|a, b| a.face.score.total_cmp(&b.face.score));
-            let (cx, cy, side) = aligned(best.as_ref().unwrap_or(d));
+            let (cx, cy, side) = aligned(&matching(&near, &d.face).unwrap_or(*d));
             crop_resize(&rgb, w, h, Square { x: cx - side / 2.0, y: cy - side / 2.0, side }, size)
         })
         .collect())
@@ -174,19 +164,14 @@ pub fn run(a: AdaptArgs) -> Result<()> {
     for r in &a.real {
         let path = Path::new(r);
         if path.is_dir() {
-            let mut photos: Vec<PathBuf> = std::fs::read_dir(path)
-                .with_context(|| format!("reading {}", path.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| is_photo(p))
-                .collect();
-            photos.sort_by(|x, y| facepilot_data::natural::natural_path_cmp(x, y));
+            let photos = pictures_in(path).with_context(|| format!("reading {}", path.display()))?;
             if photos.is_empty() {
                 bail!("{}: no PNG or JPEG photographs in it", path.display());
             }
             for p in photos {
                 found.push((p.display().to_string(), photo_faces(&p, size, &mut detector)?, true));
             }
-        } else if is_photo(path) {
+        } else if is_picture(path) {
             found.push((r.clone(), photo_faces(path, size, &mut detector)?, true));
         } else {
             // A path (there or not: its error names it) is a video file; else a source spec.

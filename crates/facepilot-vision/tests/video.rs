@@ -151,6 +151,73 @@ fn a_truncated_file_ends_cleanly_where_its_whole_frames_do() {
     assert!(!got.is_empty() && got.len() < 20, "{} of 20 frames before the cut", got.len());
 }
 
+/// A phone held upright records its frames sideways and tags them with a rotation to show them
+/// by; players turn them, and so do we (ffmpeg's own display rotation): the face comes upright.
+#[test]
+fn a_phone_recording_tagged_with_a_rotation_plays_turned_with_its_sound_left_out() {
+    if !have_ffmpeg() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // 64×48 frames stored with their left half bright, and a sound track, as a phone's .mov.
+    let (w, h) = (64, 48);
+    let row: Vec<u8> = (0..w).flat_map(|x| [if x < w / 2 { 230u8 } else { 20 }; 3]).collect();
+    let frames = vec![row.repeat(h); 30];
+    let stored = dir.path().join("stored.mov");
+    encode(
+        &frames,
+        w,
+        h,
+        30,
+        &[
+            "-f",
+            "lavfi",
+            "-t",
+            "1",
+            "-i",
+            "sine=f=440",
+            "-shortest",
+            "-c:v",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            "-c:a",
+            "aac",
+        ],
+        &stored,
+    );
+    let tagged = dir.path().join("phone.mov");
+    // ffmpeg 6 and later tag with `-display_rotation`, ffmpeg 5 (Debian 12's) with a `rotate` tag.
+    let tag = |before: &[&str], after: &[&str]| {
+        Command::new("ffmpeg")
+            .args(["-nostdin", "-loglevel", "quiet", "-y"])
+            .args(before)
+            .arg("-i")
+            .arg(&stored)
+            .args(["-c", "copy"])
+            .args(after)
+            .arg(&tagged)
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    assert!(
+        tag(&["-display_rotation", "90"], &[]) || tag(&[], &["-metadata:s:v:0", "rotate=90"]),
+        "ffmpeg tagged the file"
+    );
+    let got = all_frames(open(&tagged).unwrap().as_mut());
+    assert_eq!(got.len(), 30);
+    let f = &got[10];
+    assert_eq!((f.width, f.height), (48, 64), "shown turned a quarter, as players show it");
+    // The bright half is now the top or the bottom one (ffmpeg's display matrix: the bottom).
+    let half = |top: bool| {
+        let rows = if top { 0..32 } else { 32..64 };
+        rows.flat_map(|y| f.rgb[y * 48 * 3..(y + 1) * 48 * 3].iter()).map(|&v| v as f64).sum::<f64>()
+            / (32.0 * 48.0 * 3.0)
+    };
+    let (top, bottom) = (half(true), half(false));
+    assert!((top - bottom).abs() > 150.0, "one half bright, the other dark: {top:.0} / {bottom:.0}");
+}
+
 #[test]
 fn files_without_video_fail_with_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();

@@ -190,11 +190,7 @@ pub fn run(a: AdaptArgs) -> Result<()> {
         say(format!("{name}: {} face crop(s)", crops.len()));
         if let Some(dir) = &a.crops {
             for (i, c) in crops.iter().enumerate() {
-                let path = dir.join(format!("{k:02}_{i:05}.png"));
-                image::RgbImage::from_raw(size as u32, size as u32, c.clone())
-                    .context("a crop of the wrong size")?
-                    .save(&path)
-                    .with_context(|| format!("writing {}", path.display()))?;
+                super::save_crop(&dir.join(format!("{k:02}_{i:05}.png")), size as u32, c.clone())?;
             }
         }
         record.push((name, crops.len()));

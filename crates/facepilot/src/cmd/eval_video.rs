@@ -83,11 +83,7 @@ pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
             t.write(&f, &out)?;
         }
         if let (Some(dir), Some(crop)) = (&a.crops, out.crop.take()) {
-            let path = dir.join(format!("{:05}.png", f.index));
-            image::RgbImage::from_raw(size, size, crop)
-                .context("a crop of the wrong size")?
-                .save(&path)
-                .with_context(|| format!("writing {}", path.display()))?;
+            super::save_crop(&dir.join(format!("{:05}.png", f.index)), size, crop)?;
         }
         let top = out.probabilities.as_ref().map(|p| classes[argmax(p)].clone());
         frames.push(FrameRecord { t_s, face: out.face.is_some(), top });

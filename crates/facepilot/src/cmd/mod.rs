@@ -64,6 +64,15 @@ pub fn share(s: &str) -> std::result::Result<f32, String> {
     }
 }
 
+/// Writes a `size`² RGB crop the model saw as a PNG (`eval-video --crops`, `adapt --crops`).
+pub fn save_crop(path: &std::path::Path, size: u32, rgb: Vec<u8>) -> anyhow::Result<()> {
+    use anyhow::Context;
+    image::RgbImage::from_raw(size, size, rgb)
+        .context("a crop of the wrong size")?
+        .save(path)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
 /// How to reach a robot: shared by `send`, `control` and `demo`.
 #[derive(Args, Debug, Clone)]
 pub struct Link {

@@ -82,15 +82,20 @@ fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x.clamp(-80.0, 80.0)).exp())
 }
 
-/// Fills `out` (`INPUT² × 3`, RGB in [-1, 1]) from the `view` of an RGB frame: each output pixel
-/// averages a 2 × 2 grid of samples over its footprint when the view shrinks, which is enough
-/// against aliasing for a detector; outside the frame is black.
+/// Fills `out` (`INPUT² × 3`, RGB in [-1, 1]) from the `view` of an RGB frame (see [`sample_square`]).
 pub fn sample(rgb: &[u8], w: usize, h: usize, view: Square, out: &mut [f32]) {
-    let step = view.side / INPUT as f32;
+    sample_square(rgb, w, h, view, INPUT, (-1.0, 1.0), out);
+}
+
+/// Fills `out` (`side² × 3`, HWC, RGB mapped from 0–255 to `lo..hi`) from the `view` of an RGB
+/// frame: each output pixel averages a 2 × 2 grid of samples over its footprint when the view
+/// shrinks, which is enough against aliasing for a detector; outside the frame is `lo` (black).
+pub fn sample_square(rgb: &[u8], w: usize, h: usize, view: Square, side: usize, (lo, hi): (f32, f32), out: &mut [f32]) {
+    let step = view.side / side as f32;
     let taps = if step > 1.5 { 2 } else { 1 };
-    let norm = 1.0 / (taps * taps) as f32 / 127.5;
-    for oy in 0..INPUT {
-        for ox in 0..INPUT {
+    let norm = 1.0 / (taps * taps) as f32 / (255.0 / (hi - lo)); // exactly 1 / 127.5 for [-1, 1]
+    for oy in 0..side {
+        for ox in 0..side {
             let mut acc = [0.0f32; 3];
             for ty in 0..taps {
                 let sy = view.y + (oy as f32 + (ty as f32 + 0.5) / taps as f32) * step;
@@ -109,9 +114,9 @@ pub fn sample(rgb: &[u8], w: usize, h: usize, view: Square, out: &mut [f32]) {
                     acc[2] += p[2] as f32;
                 }
             }
-            let o = &mut out[(oy * INPUT + ox) * 3..][..3];
+            let o = &mut out[(oy * side + ox) * 3..][..3];
             for c in 0..3 {
-                o[c] = acc[c] * norm - 1.0;
+                o[c] = acc[c] * norm + lo;
             }
         }
     }

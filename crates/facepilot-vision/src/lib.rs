@@ -1,9 +1,10 @@
 //! facepilot's real-time path (DESIGN §7): frames → face → streaming recognizer → events.
 //!
 //! Layout, in the order a frame takes: [`source`] (frame sources and recordings; [`camera`]
-//! behind the `camera` feature; [`video`] files through ffmpeg, [`video_writer`] writing them), [`face`] (detector, tracker, crop), [`stream`] (the windowed
-//! recognizer over cached frame features), [`calibrate`] (thresholds raised from the user's
-//! resting face), [`events`] (thresholds, voting, tap/hold, cool-down, face-lost),
+//! behind the `camera` feature; [`video`] files through ffmpeg, [`video_writer`] writing them),
+//! [`face`] (detector, tracker, crop; [`face_mesh`], MediaPipe's 468 points, measured beside it
+//! and not used by the recognizer), [`stream`] (the windowed recognizer over cached frame
+//! features), [`calibrate`] (thresholds raised from the user's resting face), [`events`] (thresholds, voting, tap/hold, cool-down, face-lost),
 //! [`pipeline`] (one frame through all of it), [`live`] (the real-time loop: pipeline →
 //! commands over the link, acks back, the session's log), [`monitor`] (the live state a
 //! window shows), [`stop_button`] (the emergency stop that does not depend on the face),
@@ -15,6 +16,7 @@ pub mod calibrate;
 pub mod camera;
 pub mod events;
 pub mod face;
+pub mod face_mesh;
 pub mod labels;
 pub mod live;
 pub mod mcap_topics;

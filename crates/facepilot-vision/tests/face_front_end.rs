@@ -241,3 +241,44 @@ fn the_synthetic_actor_is_found_in_every_frame_and_cropped_like_its_training_fra
         assert!(off < 0.1 && (c.side / side - 1.0).abs() < 0.15, "frame {i}: crop {c:?} vs {:?}", truth.face);
     }
 }
+
+/// The face mesh on the crop the recognizer sees of each real still: a face, its outer eye
+/// corners by the eyes set by hand, and the ratios that read the posed gestures as the research
+/// found them (docs/research/face-mesh.md): the two smiles the widest mouths with their corners
+/// lifted, the surprise a mouth as narrow as a resting one and open.
+#[test]
+#[ignore = "needs ../shared"]
+fn shared_the_face_mesh_reads_real_stills() {
+    use facepilot_vision::face_mesh::{FaceMesh, point};
+    let mut mesh = FaceMesh::new().unwrap();
+    let mut ratios = std::collections::HashMap::new();
+    for (name, l, r) in EYES {
+        let (rgb, w, h) = still(name);
+        let mut f = FaceFinder::new(300).unwrap();
+        let crop = (0..5u64).filter_map(|i| f.find(&rgb, w, h, i * 33_333)).last().expect("a face").crop;
+        let m = mesh.landmarks(&rgb, w, h, crop).unwrap();
+        assert!(m.presence > 0.9, "{name}: face flag {}", m.presence);
+        // The outer corners lie outside the eyes set by hand, on their line, within half the
+        // eyes' distance (the disgust still's turned head puts its far corner that far out).
+        let iod = r.0 - l.0;
+        for (got, want, out) in [(m.xy(point::EYE_OUTER_LEFT), l, -1.0), (m.xy(point::EYE_OUTER_RIGHT), r, 1.0)] {
+            let beyond = (got.0 - want.0) * out;
+            assert!(
+                beyond > 0.0 && beyond < 0.5 * iod && (got.1 - want.1).abs() < 0.15 * iod,
+                "{name}: eye corner at {got:?}, eye set at {want:?}"
+            );
+        }
+        ratios.insert(name, m.ratios());
+    }
+    let q = |n: &str| ratios[n];
+    for smile in ["posed_happy.jpg", "man_smiling.jpg"] {
+        for other in ["posed_surprise.jpg", "posed_angry.jpg", "posed_disgust.jpg"] {
+            assert!(q(smile).mouth_width > q(other).mouth_width + 0.05, "{smile} against {other}");
+        }
+        assert!(q(smile).corner_lift > 0.03, "{smile}: corners not lifted");
+    }
+    // The surprise opens the mouth as wide as the toothy smile does, and the closed mouths far less.
+    for closed in ["man_smiling.jpg", "posed_angry.jpg", "posed_disgust.jpg"] {
+        assert!(q("posed_surprise.jpg").mouth_open > 1.8 * q(closed).mouth_open, "surprise against {closed}");
+    }
+}

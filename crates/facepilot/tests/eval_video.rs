@@ -120,6 +120,38 @@ fn crops_are_written_at_the_models_input_size() {
     assert!(far > 30, "the crop's middle {mid:?} and corner {corner:?} look alike");
 }
 
+/// `--mesh FILE`: the face mesh on every crop, one CSV row a frame; on the actor's drawn smile
+/// its mouth is wider than at rest (docs/research/face-mesh.md: 0.685 against 0.521 at the apex).
+#[test]
+fn the_mesh_reads_the_actors_smile_wider_than_its_rest() {
+    if !have_ffmpeg() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (video, labels) = actor_video(dir.path(), "1.5 smile", 4.0);
+    let csv = dir.path().join("mesh.csv");
+    let args = ["--video", video.to_str().unwrap(), "--labels", labels.to_str().unwrap(), "--calibrate", "0"];
+    let (ok, out, err) = eval_video(&[&args[..], &["--mesh", csv.to_str().unwrap()]].concat());
+    assert!(ok, "{err}");
+    assert!(out.contains("face mesh on the model's crop") && out.contains(" smile "), "{out}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("frame,t_s,label,presence,mouth_width,mouth_open,brow,eye_open,corner_lift"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!((115..=120).contains(&rows.len()), "{} rows for 4 s", rows.len());
+    let mean_width = |label: &str| {
+        let w: Vec<f64> = rows.iter().filter(|r| r[2] == label).map(|r| r[4].parse().unwrap()).collect();
+        w.iter().sum::<f64>() / w.len() as f64
+    };
+    let (smile, rest) = (mean_width("smile"), mean_width("neutral"));
+    assert!(smile > rest + 0.05, "mouth width: smile {smile:.3}, rest {rest:.3}");
+    let sure = rows.iter().filter(|r| r[3].parse::<f64>().unwrap() > 0.5).count();
+    assert!(sure * 20 >= rows.len() * 19, "the mesh took the drawn face for a face in {sure} of {} frames", rows.len());
+    // A CSV that cannot be written is named.
+    let (ok, _, err) = eval_video(&[&args[..], &["--mesh", "/no/such/dir/mesh.csv"]].concat());
+    assert!(!ok && err.contains("/no/such/dir/mesh.csv"), "{err}");
+}
+
 #[test]
 fn bad_labels_and_missing_files_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();

@@ -34,17 +34,17 @@ const BLOCKS: [(usize, usize, usize); 16] = [
     (96, 96, 1),
 ];
 
-/// A 1 × 1 convolution: `weight` is `[cout, cin]`.
-struct Pointwise {
-    cin: usize,
-    cout: usize,
-    weight: Vec<f32>,
-    bias: Vec<f32>,
+/// A 1 × 1 convolution (or an im2col'd larger one): `weight` is `[cout, cin]`.
+pub(crate) struct Pointwise {
+    pub(crate) cin: usize,
+    pub(crate) cout: usize,
+    pub(crate) weight: Vec<f32>,
+    pub(crate) bias: Vec<f32>,
 }
 
 impl Pointwise {
     /// `out[cout, n] = W · x[cin, n] + b`.
-    fn run(&self, x: &[f32], n: usize, out: &mut [f32]) {
+    pub(crate) fn run(&self, x: &[f32], n: usize, out: &mut [f32]) {
         debug_assert_eq!(self.weight.len(), self.cout * self.cin);
         facepilot_model::engine::kernels::pointwise(x, n, self.cin, &self.weight, &self.bias, false, out);
     }
@@ -83,7 +83,7 @@ pub struct Scratch {
 }
 
 /// `v` resized to `n` (contents unspecified: every user overwrites it).
-fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
+pub(crate) fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
     v.resize(n, 0.0);
     &mut v[..n]
 }
@@ -123,7 +123,7 @@ fn conv(
 /// 3 × 3 depthwise, no bias: stride 1 with a one-pixel border, or stride 2 with the extra row
 /// and column at the bottom and right.
 #[inline(always)]
-fn depthwise(
+pub(crate) fn depthwise(
     x: &[f32],
     c: usize,
     (h, w): (usize, usize),
@@ -170,7 +170,7 @@ fn depthwise(
 
 /// 2 × 2 max-pool, stride 2.
 #[inline(always)]
-fn maxpool(x: &[f32], c: usize, h: usize, w: usize, out: &mut [f32]) {
+pub(crate) fn maxpool(x: &[f32], c: usize, h: usize, w: usize, out: &mut [f32]) {
     let (ho, wo) = (h / 2, w / 2);
     for ch in 0..c {
         let src = &x[ch * h * w..][..h * w];

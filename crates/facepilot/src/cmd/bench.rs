@@ -27,7 +27,8 @@ enum BenchWhat {
     Sim(SimBench),
     /// The real-time recognizer per frame (face, crop, features, classify, events).
     Pipeline(super::bench_live::PipelineBench),
-    /// The face detector on synthetic frames: found rate, IoU with the true crop, time.
+    /// The face detector on synthetic frames: found rate, IoU with the true crop, time; and the
+    /// face mesh's time on each crop found.
     Detector(super::bench_live::DetectorBench),
     /// Training throughput (clips/s) beside the PyTorch reference's.
     Train(super::bench_live::TrainBench),

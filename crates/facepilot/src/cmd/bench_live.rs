@@ -14,6 +14,7 @@ use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
 use facepilot_train::step::descend;
 use facepilot_vision::face::{FaceBox, FaceFinder};
+use facepilot_vision::face_mesh::FaceMesh;
 use facepilot_vision::source::SyntheticSource;
 use facepilot_vision::{FaceMode, FrameSource, Pace, Pipeline};
 use serde_json::json;
@@ -143,11 +144,14 @@ pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
 }
 
 /// The face front end on the synthetic actor, frame after frame as a camera gives them: how
-/// often it finds the face, how well its crop matches the true (training) crop, what it costs.
+/// often it finds the face, how well its crop matches the true (training) crop, what it costs;
+/// and, timed apart (it is not in the front end), the face mesh on each crop found.
 pub fn detector(b: DetectorBench, common: &Common) -> Result<()> {
     let mut finder = FaceFinder::new(300).map_err(anyhow::Error::msg)?;
+    let mut mesh = FaceMesh::new().map_err(anyhow::Error::msg)?;
     let (mut found, mut n, mut ious, mut centre, mut scale, mut ms, mut views) =
         (0usize, 0usize, Vec::new(), Vec::new(), Vec::new(), Vec::new(), 0u64);
+    let (mut mesh_ms, mut presence) = (Vec::new(), Vec::new());
     for s in 0..b.subjects {
         let actor = Actor::new(90_100 + s, 1, &Script::random(10.0, s));
         finder.reset();
@@ -165,17 +169,23 @@ pub fn detector(b: DetectorBench, common: &Common) -> Result<()> {
                 let (fx, fy) = (f.crop.x + f.crop.side / 2.0, f.crop.y + f.crop.side / 2.0);
                 centre.push((((fx - cx).powi(2) + (fy - cy).powi(2)).sqrt() / side) as f64);
                 scale.push((f.crop.side / side - 1.0).abs() as f64);
+                let t1 = Instant::now();
+                let m = mesh.landmarks(&rgb, b.size, b.size, f.crop);
+                mesh_ms.push(t1.elapsed().as_secs_f64() * 1e3);
+                presence.push(m.map_or(0.0, |m| m.presence as f64));
             }
         }
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let (ious, ms_sorted) = (sorted(ious), sorted(ms.clone()));
+    let (ious, ms_sorted, mesh_sorted) = (sorted(ious), sorted(ms.clone()), sorted(mesh_ms.clone()));
     let v = json!({
         "frames": n, "found": found, "found_rate": found as f64 / n as f64,
         "iou_mean": mean(&ious), "iou_p10": percentile(&ious, 0.1),
         "centre_error_mean": mean(&centre), "scale_error_mean": mean(&scale),
         "ms_mean": mean(&ms), "ms_p50": percentile(&ms_sorted, 0.5), "ms_p99": percentile(&ms_sorted, 0.99),
         "views_per_frame": views as f64 / n.max(1) as f64, "size": b.size,
+        "mesh_ms_mean": mean(&mesh_ms), "mesh_ms_p50": percentile(&mesh_sorted, 0.5),
+        "mesh_presence_mean": mean(&presence),
     });
     if common.json {
         println!("{v}");
@@ -193,6 +203,12 @@ pub fn detector(b: DetectorBench, common: &Common) -> Result<()> {
             v["ms_p50"].as_f64().unwrap_or(0.0),
             v["ms_p99"].as_f64().unwrap_or(0.0),
             v["views_per_frame"].as_f64().unwrap_or(0.0),
+        );
+        println!(
+            "face mesh (468 points, not in the front end) on each crop found: {:.2} ms mean, {:.2} ms p50; face flag mean {:.3}",
+            v["mesh_ms_mean"].as_f64().unwrap_or(0.0),
+            v["mesh_ms_p50"].as_f64().unwrap_or(0.0),
+            v["mesh_presence_mean"].as_f64().unwrap_or(0.0),
         );
     }
     Ok(())

@@ -2,13 +2,15 @@
 //! recognizer (face front end, streaming model, events, bindings), as fast as it decodes but on
 //! the recording's own clock, scored frame by frame and by event (`facepilot_demo::labelled`).
 
+use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
 use facepilot_demo::labelled::{EventRecord, FrameRecord, RecordingScore, score};
 use facepilot_model::infer::argmax;
-use facepilot_vision::labels::Labels;
+use facepilot_vision::face_mesh::FaceMesh;
+use facepilot_vision::labels::{Labels, Span};
 use facepilot_vision::{Event, FaceMode, Pace, Pipeline, SourceOptions};
 
 /// Arguments of `facepilot eval-video`.
@@ -40,13 +42,18 @@ pub struct EvalVideoArgs {
     /// face becomes at the model's input); files of an earlier run in DIR are left as they are.
     #[arg(long, value_name = "DIR")]
     crops: Option<PathBuf>,
+    /// Also run MediaPipe's face mesh on each of those crops (not part of the recognizer: a
+    /// measurement, docs/research/face-mesh.md) and write its face flag and five ratios per
+    /// frame here (CSV); their means by labelled span are printed after the score.
+    #[arg(long, value_name = "FILE")]
+    mesh: Option<PathBuf>,
     /// Print the score as JSON.
     #[arg(long)]
     json: bool,
 }
 
-/// Plays, recognises and scores; the score for callers that want it.
-pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
+/// Plays, recognises and scores: the score, and with `--mesh` the mesh's table.
+fn evaluate(a: &EvalVideoArgs) -> Result<(RecordingScore, Option<String>)> {
     facepilot_model::infer::set_threads(1);
     let (config, net) = facepilot_model::folder::load(&a.model)?;
     let profile = super::profile_for(a.profile.as_deref(), &a.model)?;
@@ -63,7 +70,11 @@ pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
     let mut pipeline = Pipeline::new(config, &net, &profile, FaceMode::Detector)
         .map_err(anyhow::Error::msg)?
         .calibrate(a.calibrate)
-        .keep_crops(a.crops.is_some());
+        .keep_crops(a.crops.is_some() || a.mesh.is_some());
+    let mut mesh = match &a.mesh {
+        Some(p) => Some(MeshTrace::create(p)?),
+        None => None,
+    };
     if let Some(dir) = &a.crops {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -81,6 +92,9 @@ pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
         time_of.insert(f.index, t_s);
         if let Some(t) = trace.as_mut() {
             t.write(&f, &out)?;
+        }
+        if let (Some(m), Some(crop)) = (mesh.as_mut(), out.crop.as_ref()) {
+            m.write(f.index, t_s, labels.at(t_s), crop, size as usize)?;
         }
         if let (Some(dir), Some(crop)) = (&a.crops, out.crop.take()) {
             super::save_crop(&dir.join(format!("{:05}.png", f.index)), size, crop)?;
@@ -106,16 +120,88 @@ pub fn evaluate(a: &EvalVideoArgs) -> Result<RecordingScore> {
     if let Some(t) = trace.as_mut() {
         t.flush()?;
     }
-    Ok(score(&labels, &frames, &events))
+    let table = mesh.map(MeshTrace::finish).transpose()?;
+    Ok((score(&labels, &frames, &events), table))
+}
+
+/// `--mesh`: the face mesh's face flag and ratios on each crop, and their means by label.
+struct MeshTrace {
+    mesh: FaceMesh,
+    out: std::io::BufWriter<std::fs::File>,
+    path: PathBuf,
+    /// Labelled span → (frames, sums of the flag and the five ratios), in the order they come.
+    by_span: Vec<(String, usize, [f64; 6])>,
+}
+
+impl MeshTrace {
+    fn create(path: &std::path::Path) -> Result<Self> {
+        let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let mut out = std::io::BufWriter::new(file);
+        writeln!(out, "frame,t_s,label,presence,mouth_width,mouth_open,brow,eye_open,corner_lift")?;
+        let mesh = FaceMesh::new().map_err(anyhow::Error::msg)?;
+        Ok(Self { mesh, out, path: path.to_path_buf(), by_span: Vec::new() })
+    }
+
+    fn write(&mut self, frame: u64, t_s: f64, span: Option<&Span>, crop: &[u8], side: usize) -> Result<()> {
+        let Some(m) = self.mesh.crop_landmarks(crop, side) else { return Ok(()) };
+        let q = m.ratios();
+        let v = [m.presence, q.mouth_width, q.mouth_open, q.brow, q.eye_open, q.corner_lift].map(f64::from);
+        let label = span.map_or("-".to_string(), |s| s.label.to_string());
+        writeln!(
+            self.out,
+            "{frame},{t_s:.3},{label},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            v[0], v[1], v[2], v[3], v[4], v[5]
+        )
+        .with_context(|| format!("writing {}", self.path.display()))?;
+        let key =
+            span.map_or("(unlabelled)".to_string(), |s| format!("{:>5.1}–{:<5.1} s {}", s.start_s, s.end_s, s.label));
+        let i = match self.by_span.iter().position(|(k, ..)| *k == key) {
+            Some(i) => i,
+            None => {
+                self.by_span.push((key, 0, [0.0; 6]));
+                self.by_span.len() - 1
+            }
+        };
+        let (_, n, sums) = &mut self.by_span[i];
+        *n += 1;
+        sums.iter_mut().zip(v).for_each(|(s, x)| *s += x);
+        Ok(())
+    }
+
+    /// Flushes the CSV; the table of means.
+    fn finish(mut self) -> Result<String> {
+        self.out.flush().with_context(|| format!("writing {}", self.path.display()))?;
+        let mut t = format!(
+            "face mesh on the model's crop (means by span; per frame in {}):\n  {:<26} {:>6} {:>5} {:>6} {:>6} {:>6} {:>6} {:>7}\n",
+            self.path.display(),
+            "span",
+            "frames",
+            "face",
+            "mouth",
+            "open",
+            "brow",
+            "eye",
+            "corners"
+        );
+        for (span, n, sums) in &self.by_span {
+            let m = sums.map(|s| s / *n as f64);
+            t.push_str(&format!(
+                "  {span:<26} {n:>6} {:>5.2} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>+7.3}\n",
+                m[0], m[1], m[2], m[3], m[4], m[5]
+            ));
+        }
+        Ok(t)
+    }
 }
 
 /// Runs `facepilot eval-video`.
 pub fn run(a: EvalVideoArgs) -> Result<()> {
-    let s = evaluate(&a)?;
+    let (s, mesh) = evaluate(&a)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&s)?);
+        eprint!("{}", mesh.unwrap_or_default()); // stdout holds only the JSON
     } else {
-        print!("{}", s.text());
+        print!("{}{}", s.text(), mesh.unwrap_or_default());
     }
     Ok(())
 }

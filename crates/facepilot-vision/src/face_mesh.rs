@@ -77,15 +77,19 @@ impl Mesh {
         (self.points[i][0], self.points[i][1])
     }
 
-    /// The five ratios. Heights are image `y`: an upright face is assumed (as in the research).
+    /// The five ratios. Heights are measured across the line of the outer eye corners, so a
+    /// rolled head gives the ratios of the same face upright.
     pub fn ratios(&self) -> Ratios {
         use point::*;
         let dist = |a: usize, b: usize| {
             let ((ax, ay), (bx, by)) = (self.xy(a), self.xy(b));
             (ax - bx).hypot(ay - by)
         };
-        let y = |i: usize| self.points[i][1];
+        let ((lx, ly), (rx, ry)) = (self.xy(EYE_OUTER_LEFT), self.xy(EYE_OUTER_RIGHT));
         let iod = dist(EYE_OUTER_LEFT, EYE_OUTER_RIGHT).max(1e-6);
+        // "Down" in the face: the eyes' line turned a quarter, towards the mouth of an upright face.
+        let (dx, dy) = (-(ry - ly) / iod, (rx - lx) / iod);
+        let y = |i: usize| self.points[i][0] * dx + self.points[i][1] * dy;
         Ratios {
             mouth_width: dist(MOUTH_LEFT, MOUTH_RIGHT) / iod,
             mouth_open: dist(LIP_INNER_UPPER, LIP_INNER_LOWER) / iod,
@@ -175,6 +179,24 @@ mod tests {
         assert!(mesh.xy(point::LIP_INNER_UPPER).1 > l.1.max(r.1));
         let q = mesh.ratios();
         assert!((0.3..0.9).contains(&q.mouth_width), "{q:?}");
+    }
+
+    #[test]
+    fn a_rolled_face_gives_the_ratios_of_the_upright_one() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+        let golden = facepilot_gestures::npy::NpyArray::read(&dir.join("face_mesh_golden.npy")).unwrap();
+        let raw = net::Raw { points: golden.values[..POINTS * 3].to_vec(), face_logit: 0.0 };
+        let upright = FaceMesh::to_frame(&raw, Square { x: 0.0, y: 0.0, side: INPUT as f32 });
+        let (s, c) = 30f32.to_radians().sin_cos();
+        let mut rolled = upright.clone();
+        for p in &mut rolled.points {
+            (p[0], p[1]) = (c * p[0] - s * p[1] + 50.0, s * p[0] + c * p[1] - 20.0);
+        }
+        let (a, b) = (upright.ratios(), rolled.ratios());
+        for (x, y) in [(a.mouth_width, b.mouth_width), (a.brow, b.brow), (a.corner_lift, b.corner_lift)] {
+            assert!((x - y).abs() < 1e-4, "{a:?} rolled {b:?}");
+        }
+        assert!(a.brow > 0.1, "the brows above the lids: {a:?}");
     }
 
     #[test]

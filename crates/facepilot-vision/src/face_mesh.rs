@@ -138,7 +138,7 @@ impl FaceMesh {
         if side == 0 {
             return None;
         }
-        let img = image::RgbImage::from_raw(side as u32, side as u32, crop.to_vec())?;
+        let img = image::ImageBuffer::<image::Rgb<u8>, &[u8]>::from_raw(side as u32, side as u32, crop)?;
         let big = image::imageops::resize(&img, INPUT as u32, INPUT as u32, image::imageops::FilterType::Triangle);
         self.input.iter_mut().zip(big.as_raw()).for_each(|(x, &v)| *x = v as f32 / 255.0);
         let raw = self.net.run(&self.input, &mut self.scratch);

@@ -9,8 +9,8 @@
 
 use std::collections::HashMap;
 
-use super::tflite::Weight;
 use crate::blazeface::net::{Pointwise, depthwise, maxpool, sized};
+use crate::blazeface::onnx::Initializer;
 
 /// The input side.
 pub const INPUT: usize = 192;
@@ -97,10 +97,10 @@ pub struct Scratch {
     split: Vec<f32>,
 }
 
-fn take(w: &HashMap<String, Weight>, name: &str, shape: &[usize]) -> Result<Vec<f32>, String> {
+fn take(w: &HashMap<String, Initializer>, name: &str, shape: &[usize]) -> Result<Vec<f32>, String> {
     let t = w.get(name).ok_or_else(|| format!("no weight {name}"))?;
-    if t.shape != shape {
-        return Err(format!("{name} has shape {:?}, not {shape:?}", t.shape));
+    if t.dims != shape {
+        return Err(format!("{name} has shape {:?}, not {shape:?}", t.dims));
     }
     Ok(t.values.clone())
 }
@@ -121,7 +121,13 @@ fn ohwi_to_oihw(v: &[f32], o: usize, k: usize, c: usize) -> Vec<f32> {
     out
 }
 
-fn conv(w: &HashMap<String, Weight>, index: usize, cin: usize, cout: usize, k: usize) -> Result<Pointwise, String> {
+fn conv(
+    w: &HashMap<String, Initializer>,
+    index: usize,
+    cin: usize,
+    cout: usize,
+    k: usize,
+) -> Result<Pointwise, String> {
     let kernel = take(w, &format!("conv2d_{index}/Kernel"), &[cout, k, k, cin])?;
     Ok(Pointwise {
         cin: cin * k * k,
@@ -131,13 +137,13 @@ fn conv(w: &HashMap<String, Weight>, index: usize, cin: usize, cout: usize, k: u
     })
 }
 
-fn alpha(w: &HashMap<String, Weight>, index: usize, c: usize) -> Result<Vec<f32>, String> {
+fn alpha(w: &HashMap<String, Initializer>, index: usize, c: usize) -> Result<Vec<f32>, String> {
     take(w, &format!("p_re_lu_{index}/Alpha"), &[1, 1, c])
 }
 
 /// The block named by its depthwise, 1 × 1 and PReLU layers' numbers.
 fn block(
-    w: &HashMap<String, Weight>,
+    w: &HashMap<String, Initializer>,
     (dw, pw, prelu): (usize, usize, usize),
     (cin, cout, stride): (usize, usize, usize),
 ) -> Result<Block, String> {
@@ -203,7 +209,7 @@ impl Tail {
 
 impl Net {
     /// Takes the weights from the TFLite file's tensors, checking every shape.
-    pub fn from_weights(w: &HashMap<String, Weight>) -> Result<Self, String> {
+    pub fn from_weights(w: &HashMap<String, Initializer>) -> Result<Self, String> {
         let blocks = BLOCKS
             .iter()
             .enumerate()

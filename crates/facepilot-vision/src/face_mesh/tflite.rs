@@ -5,14 +5,7 @@
 
 use std::collections::HashMap;
 
-/// A weight tensor: its shape and values (row-major, as the file has them).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Weight {
-    /// Shape.
-    pub shape: Vec<usize>,
-    /// Values, widened to `f32` where the file holds `f16`.
-    pub values: Vec<f32>,
-}
+use crate::blazeface::onnx::Initializer;
 
 /// TFLite's `TensorType` codes that hold weights here.
 const FLOAT32: u8 = 0;
@@ -94,8 +87,9 @@ fn f16_to_f32(h: u16) -> f32 {
     f32::from_bits(bits)
 }
 
-/// The float weights (`f32` or `f16` tensors with data) of the first subgraph, by tensor name.
-pub fn weights(model: &[u8]) -> Result<HashMap<String, Weight>, String> {
+/// The float weights (`f32` or `f16` tensors with data, `f16` widened to `f32`) of the first
+/// subgraph, by tensor name.
+pub fn weights(model: &[u8]) -> Result<HashMap<String, Initializer>, String> {
     if model.get(4..8) != Some(b"TFL3") {
         return Err("not a TFLite file (no TFL3 identifier)".into());
     }
@@ -140,7 +134,7 @@ pub fn weights(model: &[u8]) -> Result<HashMap<String, Weight>, String> {
         if values.len() != shape.iter().product::<usize>() {
             return Err(format!("{name}: {} values for shape {shape:?}", values.len()));
         }
-        out.insert(name, Weight { shape, values });
+        out.insert(name, Initializer { dims: shape, values });
     }
     if out.is_empty() {
         return Err("no float weights in it".into());

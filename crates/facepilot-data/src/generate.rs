@@ -34,6 +34,10 @@ pub struct GenConfig {
     pub camouflage: f32,
     /// Only these classes (DESIGN §2 names), if not all; a clip is the same as in a full set.
     pub classes: Option<Vec<String>>,
+    /// Added to every subject's resting brow height above the eye (`Identity::brow_gap`, in face
+    /// units); 0 leaves every face as it was. Real resting brows sit higher over the lids than
+    /// ours, by about 0.04 (docs/research/face-mesh.md, read through the face mesh).
+    pub brow_lift: f32,
 }
 
 /// A failure writing the data set.
@@ -94,7 +98,7 @@ pub fn generate(c: &GenConfig, mut progress: impl FnMut(usize, usize)) -> Result
         for &(class, name) in &chosen {
             for k in 0..c.clips_per_class as u64 {
                 let clip_id = format!("s{subject:04}_{name}_{k:03}");
-                let spec = clip_spec(class, subject, c.frames, c.seed, k, c.beards, c.camouflage);
+                let spec = clip_spec(class, subject, c.frames, c.seed, k, c.beards, c.camouflage, c.brow_lift);
                 let dir = c.out.join(name).join(&clip_id);
                 std::fs::create_dir_all(&dir).map_err(io(&dir))?;
                 for t in 0..c.frames {
@@ -119,7 +123,9 @@ pub fn generate(c: &GenConfig, mut progress: impl FnMut(usize, usize)) -> Result
 }
 
 /// The clip `k` of `class` for `subject`, its face bearded at the chance `beards` if given, its
-/// background the colour of the face's edge at the chance `camouflage`.
+/// background the colour of the face's edge at the chance `camouflage`, its brows raised by
+/// `brow_lift`.
+#[allow(clippy::too_many_arguments)]
 fn clip_spec(
     class: usize,
     subject: u64,
@@ -128,11 +134,13 @@ fn clip_spec(
     k: u64,
     beards: Option<f32>,
     camouflage: f32,
+    brow_lift: f32,
 ) -> ClipSpec {
     let mut spec = ClipSpec::new(class, subject, frames, seed, k);
     if let Some(p) = beards {
         spec.scene.identity = Identity::with_beard_chance(subject, p);
     }
+    spec.scene.identity.brow_gap += brow_lift;
     if camouflage > 0.0 {
         // A stream of its own, so that every other draw of the clip stays as it was.
         let mut r = Rng::derive(seed ^ 0xCA40, subject.wrapping_mul(31) + class as u64, k);
@@ -144,7 +152,8 @@ fn clip_spec(
 }
 
 /// A contact sheet: for each class, `frames` frames of one clip side by side (rows = classes),
-/// the faces bearded at the chance `beards` if given (as `gen --beards`).
+/// the faces bearded at the chance `beards` if given (as `gen --beards`), their brows raised by
+/// `brow_lift` (as `gen --brow-lift`).
 pub fn contact_sheet(
     subject: u64,
     seed: u64,
@@ -152,10 +161,11 @@ pub fn contact_sheet(
     clip_frames: usize,
     size: usize,
     beards: Option<f32>,
+    brow_lift: f32,
 ) -> image::RgbImage {
     let mut sheet = image::RgbImage::new((frames * size) as u32, (CLASSES.len() * size) as u32);
     for (class, _) in CLASSES.iter().enumerate() {
-        let spec = clip_spec(class, subject + class as u64, clip_frames, seed, 0, beards, 0.0);
+        let spec = clip_spec(class, subject + class as u64, clip_frames, seed, 0, beards, 0.0, brow_lift);
         // Frames spread over the gesture, centred on its apex.
         let apex = spec.timing.apex();
         for j in 0..frames {

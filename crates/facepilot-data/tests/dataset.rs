@@ -19,6 +19,7 @@ fn make_set(dir: &Path, subjects: usize, frames: usize) {
         beards: None,
         camouflage: 0.0,
         classes: None,
+        brow_lift: 0.0,
     };
     generate(&c, |_, _| {}).unwrap();
 }

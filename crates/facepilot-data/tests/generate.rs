@@ -34,6 +34,7 @@ fn the_same_seed_gives_the_same_bytes_and_another_seed_does_not() {
             beards: None,
             camouflage: 0.0,
             classes: None,
+            brow_lift: 0.0,
         };
         assert_eq!(generate(&c, |_, _| {}).unwrap(), 22);
     }
@@ -59,6 +60,7 @@ fn a_class_subset_holds_the_same_clips_as_the_full_set_and_a_wrong_name_is_an_er
         beards: None,
         camouflage: 0.0,
         classes,
+        brow_lift: 0.0,
     };
     generate(&config(full.path(), None), |_, _| {}).unwrap();
     let wanted = Some(vec!["wink".to_string(), "neutral".to_string()]);
@@ -78,8 +80,9 @@ fn a_class_subset_holds_the_same_clips_as_the_full_set_and_a_wrong_name_is_an_er
 #[test]
 fn the_contact_sheet_follows_the_beard_chance() {
     let size = 48;
-    let (bare, bearded) = (contact_sheet(10, 1, 4, 16, size, Some(0.0)), contact_sheet(10, 1, 4, 16, size, Some(1.0)));
-    let usual = contact_sheet(10, 1, 4, 16, size, None);
+    let (bare, bearded) =
+        (contact_sheet(10, 1, 4, 16, size, Some(0.0), 0.0), contact_sheet(10, 1, 4, 16, size, Some(1.0), 0.0));
+    let usual = contact_sheet(10, 1, 4, 16, size, None, 0.0);
     assert_eq!(bare.dimensions(), (4 * size as u32, 11 * size as u32));
     let row = |img: &image::RgbImage, r: u32| -> Vec<u8> {
         (r * size as u32..(r + 1) * size as u32)

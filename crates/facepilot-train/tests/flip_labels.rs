@@ -21,6 +21,7 @@ fn a_flipped_blink_is_the_other_blink_in_a_ten_class_folder() {
         beards: None,
         camouflage: 0.0,
         classes: Some(ten.clone()),
+        brow_lift: 0.0,
     };
     generate(&c, |_, _| {}).unwrap();
     // The folder's own classes: the 10 of FaceGest, in DESIGN order.

@@ -21,6 +21,7 @@ fn a_short_training_run_rises_well_above_chance_resumes_where_it_stopped_and_fin
             beards: None,
             camouflage: 0.0,
             classes: None,
+            brow_lift: 0.0,
         };
         generate(&c, |_, _| {}).unwrap();
         c.out

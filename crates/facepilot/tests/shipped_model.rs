@@ -55,6 +55,7 @@ fn evaluate_unseen(unseen: &Unseen) -> Evaluation {
         beards: None,
         camouflage: 0.0,
         classes: None,
+        brow_lift: 0.0,
     };
     generate(&c, |_, _| {}).unwrap();
     let sampling = Sampling { frames: config.frames, stride: config.frame_stride };

@@ -43,6 +43,10 @@ pub struct GenArgs {
     /// the one a full set with the same seed would have.
     #[arg(long, value_delimiter = ',')]
     classes: Option<Vec<String>>,
+    /// Raise every face's resting brows by this much (face units; real resting brows sit about
+    /// 0.04 higher over the lids than ours, read through the face mesh: docs/data.md).
+    #[arg(long, default_value_t = 0.0)]
+    brow_lift: f32,
     /// Also write a contact sheet (one clip per class, frames around the apex) to this PNG.
     #[arg(long)]
     contact_sheet: Option<PathBuf>,
@@ -65,8 +69,13 @@ pub fn run(a: GenArgs) -> Result<()> {
         "--camouflage must be a fraction from 0 to 1, not {}",
         a.camouflage
     );
+    anyhow::ensure!(
+        a.brow_lift.is_finite() && (-0.1..=0.1).contains(&a.brow_lift),
+        "--brow-lift must be within ±0.1 (face units), not {}",
+        a.brow_lift
+    );
     if let Some(p) = &a.contact_sheet {
-        contact_sheet(a.first_subject, a.seed, 8, a.frames.max(16), a.size, a.beards)
+        contact_sheet(a.first_subject, a.seed, 8, a.frames.max(16), a.size, a.beards, a.brow_lift)
             .save(p)
             .with_context(|| format!("writing {}", p.display()))?;
     }
@@ -81,6 +90,7 @@ pub fn run(a: GenArgs) -> Result<()> {
         camouflage: a.camouflage,
         classes: a.classes.clone(),
         seed: a.seed,
+        brow_lift: a.brow_lift,
     };
     let quiet = a.common.quiet || a.common.json;
     let t0 = std::time::Instant::now();

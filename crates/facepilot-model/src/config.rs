@@ -49,7 +49,14 @@ pub struct GbaConfig {
     /// Added to `neutral`'s logit once the views are averaged: a prior for the resting face,
     /// which is what a user shows most of the time, chosen on validation data. Absent: 0.
     pub neutral_bias: Option<f32>,
+    /// What the network's three input channels hold: absent, the crop's RGB; `"luma_mesh"`
+    /// ([`INPUT_LUMA_MESH`]), the crop's luminance and a face mesh's lines drawn over it
+    /// (`facepilot_vision::mesh_input`), an input real and drawn faces share.
+    pub input: Option<String>,
 }
+
+/// The `input` of a model that reads the crop's luminance and a face mesh's lips, brows and outline.
+pub const INPUT_LUMA_MESH: &str = "luma_mesh";
 
 impl GbaConfig {
     /// Class names in logit order: the stored ones, else DESIGN §2's (11 with `neutral`,
@@ -68,6 +75,11 @@ impl GbaConfig {
     /// Frames of history one window spans: `(frames - 1) × frame_stride + 1`.
     pub fn window_span(&self) -> usize {
         (self.frames.max(1) - 1) * self.frame_stride + 1
+    }
+
+    /// Whether the network reads the luminance-and-mesh input ([`INPUT_LUMA_MESH`]), not RGB.
+    pub fn luma_mesh(&self) -> bool {
+        self.input.as_deref() == Some(INPUT_LUMA_MESH)
     }
 
     /// Whether inference averages each window with its mirror image (`flip_average`).
@@ -137,6 +149,9 @@ impl GbaConfig {
         }
         if let Some(b) = self.neutral_bias {
             check_neutral_bias(b).map_err(|e| format!("neutral_bias {e}"))?;
+        }
+        if let Some(i) = self.input.as_deref().filter(|i| *i != INPUT_LUMA_MESH) {
+            return Err(format!("input {i:?} is not known (absent for RGB, or \"{INPUT_LUMA_MESH}\")"));
         }
         if self.image_size < 32 {
             return Err(format!("image_size {} must be at least 32 (GhostNet's stride)", self.image_size));

@@ -372,6 +372,7 @@ pub fn train_run(
                 flip_average: config.flip_average,
                 zoom_view: config.zoom_view,
                 neutral_bias: config.neutral_bias,
+                input: config.input.clone(),
                 ..cfg.clone()
             };
             if switches != *config {

@@ -2,12 +2,13 @@
 //!
 //! Layout, in the order a frame takes: [`source`] (frame sources and recordings; [`camera`]
 //! behind the `camera` feature; [`video`] files through ffmpeg, [`video_writer`] writing them),
-//! [`face`] (detector, tracker, crop; [`face_mesh`], MediaPipe's 468 points, measured beside it
-//! and not used by the recognizer), [`stream`] (the windowed recognizer over cached frame
-//! features), [`calibrate`] (thresholds raised from the user's resting face), [`events`] (thresholds, voting, tap/hold, cool-down, face-lost),
-//! [`pipeline`] (one frame through all of it), [`live`] (the real-time loop: pipeline →
-//! commands over the link, acks back, the session's log), [`monitor`] (the live state a
-//! window shows), [`stop_button`] (the emergency stop that does not depend on the face),
+//! [`face`] (detector, tracker, crop; [`face_mesh`], MediaPipe's 468 points; [`mesh_input`], its
+//! lines over the crop's luminance, for a model trained on them), [`stream`] (the windowed
+//! recognizer over cached frame features), [`calibrate`] (thresholds raised from the user's
+//! resting face), [`events`] (thresholds, voting, tap/hold, cool-down, face-lost), [`pipeline`]
+//! (one frame through all of it), [`live`] (the real-time loop: pipeline → commands over the
+//! link, acks back, the session's log), [`monitor`] (the live state a window shows),
+//! [`stop_button`] (the emergency stop that does not depend on the face),
 //! [`trace`] (per-frame probabilities as CSV, for tuning a profile), [`recorder`] (the session
 //! as MCAP, its channels in [`mcap_topics`]) and [`replay`] (an MCAP session played as a camera).
 
@@ -20,6 +21,7 @@ pub mod face_mesh;
 pub mod labels;
 pub mod live;
 pub mod mcap_topics;
+pub mod mesh_input;
 pub mod monitor;
 pub mod pipeline;
 pub mod recorder;

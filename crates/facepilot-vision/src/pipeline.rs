@@ -1,5 +1,6 @@
 //! One frame through the whole recognizer: face (BlazeFace and the tracked face, or the
-//! synthetic frames' truth), crop, streaming recognizer, event stage.
+//! synthetic frames' truth), crop (converted by [`crate::mesh_input`] for a model that reads
+//! the face mesh's lines), streaming recognizer, event stage.
 
 use std::time::Instant;
 
@@ -12,6 +13,7 @@ use crate::blazeface::Detection;
 use crate::calibrate::{Adjustment, Calibration};
 use crate::events::{Event, EventEngine};
 use crate::face::{FaceBox, FaceFinder};
+use crate::mesh_input::MeshInput;
 use crate::source::Frame;
 use crate::stream::StreamingRecognizer;
 
@@ -66,6 +68,8 @@ pub struct Pipeline {
     /// The caller calls [`Pipeline::frame_done`] after each frame (so detection can wait).
     done_after_frames: bool,
     recognizer: StreamingRecognizer,
+    /// For a model that reads the luma-and-mesh input: the face mesh that converts each crop.
+    mesh_input: Option<MeshInput>,
     events: EventEngine,
     classes: Vec<String>,
     keep_crop: bool,
@@ -83,6 +87,7 @@ impl Pipeline {
             awaiting_detection: false,
             done_after_frames: false,
             events: EventEngine::new(profile, &classes),
+            mesh_input: if config.luma_mesh() { Some(MeshInput::new()?) } else { None },
             recognizer: StreamingRecognizer::new(config, net),
             classes,
             keep_crop: false,
@@ -172,7 +177,10 @@ impl Pipeline {
             Some(square) => {
                 let size = self.recognizer.config().image_size;
                 let crop = crop_resize(&f.rgb, f.width, f.height, square, size);
-                probabilities = self.recognizer.push(&crop);
+                probabilities = match &mut self.mesh_input {
+                    Some(m) => self.recognizer.push(&m.convert(&crop, size)),
+                    None => self.recognizer.push(&crop),
+                };
                 match (&probabilities, self.calibration.as_mut()) {
                     (Some(p), Some(c)) => {
                         if c.observe(p, t) {

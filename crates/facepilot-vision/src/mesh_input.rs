@@ -1,0 +1,246 @@
+//! The recognizer's input that drawn and real faces share (docs/research/face-mesh.md, step 2):
+//! a face crop's luminance in the first channel, and the face mesh's lines drawn in the crop's
+//! own frame in the other two: the lips (outer and inner edge, the mouth's opening filled at
+//! half strength) in the second, the brows and the face's outline in the third.
+//!
+//! The mesh was trained on real faces and reads drawn ones as faces too, so these lines are the
+//! same kind of thing on both; the pixels of a drawn face and of a real one are not. The lids
+//! stay in the luminance (the mesh does not follow our drawn lids). A model's `config.json`
+//! asks for this input with `"input": "luma_mesh"`; `facepilot mesh-input` turns a data folder
+//! into it for training and evaluation, and [`crate::pipeline::Pipeline`] turns each live crop
+//! into it, both through [`MeshInput::convert`].
+
+use crate::face_mesh::{FaceMesh, Mesh};
+
+/// Below this face flag the mesh is not drawn: its points would be noise.
+pub const MIN_PRESENCE: f32 = 0.5;
+
+/// MediaPipe's lip contours (`FACEMESH_LIPS`), as closed rings: outer edge, inner edge.
+const LIPS_OUTER: [usize; 20] =
+    [61, 185, 40, 39, 37, 0, 267, 269, 270, 409, 291, 375, 321, 405, 314, 17, 84, 181, 91, 146];
+const LIPS_INNER: [usize; 20] =
+    [78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308, 324, 318, 402, 317, 14, 87, 178, 88, 95];
+/// The brows (`FACEMESH_*_EYEBROW`): upper and lower edge of each, open lines.
+const BROWS: [[usize; 5]; 4] =
+    [[70, 63, 105, 66, 107], [46, 53, 52, 65, 55], [300, 293, 334, 296, 336], [276, 283, 282, 295, 285]];
+/// The face's outline (`FACEMESH_FACE_OVAL`), a closed ring.
+const OVAL: [usize; 36] = [
+    10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400, 377, 152, 148, 176, 149, 150,
+    136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109,
+];
+
+/// The name a model's config gives this input.
+pub use facepilot_model::INPUT_LUMA_MESH as NAME;
+
+/// The face mesh, ready to turn crops into the shared input.
+pub struct MeshInput {
+    mesh: FaceMesh,
+}
+
+impl MeshInput {
+    /// Loads the embedded face mesh.
+    pub fn new() -> Result<Self, String> {
+        Ok(Self { mesh: FaceMesh::new()? })
+    }
+
+    /// A `side × side` RGB crop as the shared input (the same size, interleaved bytes); its
+    /// lines left blank where the mesh finds no face.
+    pub fn convert(&mut self, crop: &[u8], side: usize) -> Vec<u8> {
+        let mesh = self.mesh.crop_landmarks(crop, side).filter(|m| m.presence >= MIN_PRESENCE);
+        draw(crop, side, mesh.as_ref())
+    }
+}
+
+/// The shared input from a crop and its mesh (points in the crop's pixels), `None` for none.
+pub fn draw(crop: &[u8], side: usize, mesh: Option<&Mesh>) -> Vec<u8> {
+    let n = side * side;
+    let mut out = vec![0u8; n * 3];
+    if crop.len() < n * 3 {
+        return out;
+    }
+    let mut lips = vec![0f32; n];
+    let mut rest = vec![0f32; n];
+    if let Some(m) = mesh.filter(|m| m.points.len() > 467) {
+        let at = |i: usize| (m.points[i][0], m.points[i][1]);
+        let inner: Vec<(f32, f32)> = LIPS_INNER.iter().map(|&i| at(i)).collect();
+        fill(&mut lips, side, &inner, 0.5);
+        ring(&mut lips, side, &LIPS_OUTER.map(at), true);
+        ring(&mut lips, side, &inner, true);
+        for brow in &BROWS {
+            ring(&mut rest, side, &brow.map(at), false);
+        }
+        ring(&mut rest, side, &OVAL.map(at), true);
+    }
+    for (i, px) in out.chunks_exact_mut(3).enumerate() {
+        let p = &crop[i * 3..i * 3 + 3];
+        let y = 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32;
+        px[0] = y.round().clamp(0.0, 255.0) as u8;
+        px[1] = (lips[i] * 255.0).round() as u8;
+        px[2] = (rest[i] * 255.0).round() as u8;
+    }
+    out
+}
+
+/// Blurs the luminance of a converted input in place (a box of `radius` px, twice: about a
+/// Gaussian of `0.8·radius` px) and halves its contrast about its mean, the lines kept: a
+/// training augmentation (`mesh-input --soften-luma`) that takes from the luminance the fine
+/// shading and texture in which drawn and real faces differ, so the network learns to read the
+/// mouth and brows from the lines.
+pub fn soften_luma(input: &mut [u8], side: usize, radius: usize) {
+    let n = side * side;
+    if input.len() < n * 3 || side == 0 {
+        return;
+    }
+    let mut y: Vec<f32> = input.chunks_exact(3).take(n).map(|p| p[0] as f32).collect();
+    for _ in 0..2 {
+        y = box_blur(&box_blur(&y, side, radius, true), side, radius, false);
+    }
+    let mean = y.iter().sum::<f32>() / n as f32;
+    for (px, v) in input.chunks_exact_mut(3).zip(&y) {
+        px[0] = (mean + 0.5 * (v - mean)).round().clamp(0.0, 255.0) as u8;
+    }
+}
+
+/// One pass of a box blur along rows (`along_rows`) or columns, the edges clamped.
+fn box_blur(plane: &[f32], side: usize, radius: usize, along_rows: bool) -> Vec<f32> {
+    let at = |line: usize, k: usize| if along_rows { line * side + k } else { k * side + line };
+    let mut out = vec![0f32; plane.len()];
+    let width = (2 * radius + 1) as f32;
+    for line in 0..side {
+        for k in 0..side {
+            let sum: f32 =
+                (0..=2 * radius).map(|d| plane[at(line, (k + d).saturating_sub(radius).min(side - 1))]).sum();
+            out[at(line, k)] = sum / width;
+        }
+    }
+    out
+}
+
+/// Draws the polyline through `points` (closed back to its first point if `closed`), a pixel
+/// wide and anti-aliased, into `plane` (values 0–1, the brighter kept where lines cross).
+fn ring(plane: &mut [f32], side: usize, points: &[(f32, f32)], closed: bool) {
+    let k = points.len();
+    let segments = if closed { k } else { k.saturating_sub(1) };
+    for s in 0..segments {
+        segment(plane, side, points[s], points[(s + 1) % k]);
+    }
+}
+
+/// One anti-aliased segment: full strength within half a pixel of it, fading out over the next.
+fn segment(plane: &mut [f32], side: usize, a: (f32, f32), b: (f32, f32)) {
+    if !(a.0.is_finite() && a.1.is_finite() && b.0.is_finite() && b.1.is_finite()) {
+        return;
+    }
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let len2 = (dx * dx + dy * dy).max(1e-9);
+    let lo = |u: f32, v: f32| (u.min(v) - 1.5).floor().max(0.0) as usize;
+    let hi = |u: f32, v: f32| ((u.max(v) + 1.5).ceil().max(0.0) as usize).min(side);
+    for y in lo(a.1, b.1)..hi(a.1, b.1) {
+        for x in lo(a.0, b.0)..hi(a.0, b.0) {
+            // Pixel centres at +0.5, as the mesh's coordinates count them.
+            let (px, py) = (x as f32 + 0.5 - a.0, y as f32 + 0.5 - a.1);
+            let t = ((px * dx + py * dy) / len2).clamp(0.0, 1.0);
+            let d = (px - t * dx).hypot(py - t * dy);
+            let v = (1.5 - d).clamp(0.0, 1.0);
+            let cell = &mut plane[y * side + x];
+            *cell = cell.max(v);
+        }
+    }
+}
+
+/// Fills the polygon through `points` at `value` (pixel centres inside it, even-odd rule).
+fn fill(plane: &mut [f32], side: usize, points: &[(f32, f32)], value: f32) {
+    let k = points.len();
+    if k < 3 || points.iter().any(|p| !(p.0.is_finite() && p.1.is_finite())) {
+        return;
+    }
+    for y in 0..side {
+        let cy = y as f32 + 0.5;
+        let mut xs: Vec<f32> = Vec::new();
+        for i in 0..k {
+            let (a, b) = (points[i], points[(i + 1) % k]);
+            if (a.1 <= cy) != (b.1 <= cy) {
+                xs.push(a.0 + (cy - a.1) / (b.1 - a.1) * (b.0 - a.0));
+            }
+        }
+        xs.sort_by(f32::total_cmp);
+        for pair in xs.chunks_exact(2) {
+            let x0 = (pair[0] - 0.5).ceil().max(0.0) as usize;
+            let x1 = ((pair[1] - 0.5).floor() + 1.0).clamp(0.0, side as f32) as usize;
+            for x in x0..x1 {
+                let cell = &mut plane[y * side + x];
+                *cell = cell.max(value);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mesh_with(points: impl Fn(usize) -> (f32, f32)) -> Mesh {
+        Mesh { points: (0..468).map(points).map(|(x, y)| [x, y, 0.0]).collect(), presence: 1.0 }
+    }
+
+    #[test]
+    fn the_luminance_goes_first_and_no_mesh_leaves_the_lines_blank() {
+        let crop: Vec<u8> = (0..16 * 16).flat_map(|_| [200u8, 100, 50]).collect();
+        let out = draw(&crop, 16, None);
+        let y = (0.299f32 * 200.0 + 0.587 * 100.0 + 0.114 * 50.0).round() as u8;
+        assert!(out.chunks(3).all(|p| p == [y, 0, 0]), "{:?}", &out[..3]);
+        // A crop of the wrong size: a blank input, not a panic.
+        assert!(draw(&crop[..10], 16, None).iter().all(|&v| v == 0));
+    }
+
+    #[test]
+    fn an_open_mouth_is_filled_and_its_edges_drawn() {
+        // Every point at pixel (20, 20)'s centre but the inner lips, a 10 × 6 ring about it.
+        let mesh = mesh_with(|i| match LIPS_INNER.iter().position(|&p| p == i) {
+            Some(k) => {
+                let a = k as f32 / LIPS_INNER.len() as f32 * std::f32::consts::TAU;
+                (20.5 + 5.0 * a.cos(), 20.5 + 3.0 * a.sin())
+            }
+            None => (20.5, 20.5),
+        });
+        let out = draw(&vec![0u8; 40 * 40 * 3], 40, Some(&mesh));
+        let lips = |x: usize, y: usize| out[(y * 40 + x) * 3 + 1];
+        let rest = |x: usize, y: usize| out[(y * 40 + x) * 3 + 2];
+        assert_eq!(lips(25, 20), 255, "the ring's right edge");
+        assert_eq!(lips(22, 20), 128, "inside the mouth, half strength");
+        assert_eq!(lips(30, 20), 0, "outside it");
+        assert_eq!(rest(30, 20), 0);
+        assert_eq!(rest(20, 20), 255, "brows and outline collapsed onto the centre");
+    }
+
+    #[test]
+    fn softening_blurs_and_flattens_the_luminance_and_keeps_the_lines() {
+        let side = 16;
+        let mut crop = vec![0u8; side * side * 3];
+        for y in 0..side {
+            for x in 8..side {
+                crop[(y * side + x) * 3..][..3].copy_from_slice(&[200, 200, 200]);
+            }
+        }
+        let mut input = draw(&crop, side, None);
+        input[1] = 255;
+        input[(5 * side + 3) * 3 + 2] = 128;
+        soften_luma(&mut input, side, 2);
+        let luma = |x: usize| input[(8 * side + x) * 3];
+        // The step is spread over the blur's width, and its range halved about the mean (100).
+        assert!(luma(0) >= 49 && luma(0) <= 51, "{}", luma(0));
+        assert!(luma(15) >= 149 && luma(15) <= 151, "{}", luma(15));
+        assert!(luma(7) > luma(4) && luma(7) < luma(11), "{} {} {}", luma(4), luma(7), luma(11));
+        assert_eq!((input[1], input[(5 * side + 3) * 3 + 2]), (255, 128));
+    }
+
+    #[test]
+    fn points_off_the_crop_or_not_numbers_are_skipped() {
+        let far = mesh_with(|i| (-500.0 - i as f32, 900.0));
+        let out = draw(&[9u8; 8 * 8 * 3], 8, Some(&far));
+        assert!(out.chunks(3).all(|p| p[1] == 0 && p[2] == 0));
+        let nan = mesh_with(|_| (f32::NAN, 1.0));
+        let out = draw(&[9u8; 8 * 8 * 3], 8, Some(&nan));
+        assert!(out.chunks(3).all(|p| p[1] == 0 && p[2] == 0));
+    }
+}

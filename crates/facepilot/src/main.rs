@@ -24,6 +24,9 @@ enum Command {
     Predict(cmd::predict::PredictArgs),
     /// Write the synthetic face-gesture data set (FaceGest folder layout).
     Gen(cmd::generate::GenArgs),
+    /// Turn a data folder's frames into the luma-and-mesh input (a face mesh's lines over the
+    /// luminance), for a model trained with `train --input luma-mesh`.
+    MeshInput(cmd::mesh_input::MeshInputArgs),
     /// Train the GBA network on a data folder (early stopping, checkpoints, k-fold).
     Train(cmd::train::TrainArgs),
     /// Personal enrollment: a guided session of your own gestures (or a labelled recording)
@@ -66,6 +69,7 @@ fn main() -> std::process::ExitCode {
         Command::Predict(a) => cmd::predict::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Gen(a) => cmd::generate::run(a),
+        Command::MeshInput(a) => cmd::mesh_input::run(a),
         Command::Train(a) => cmd::train::run(a),
         Command::Enroll(a) => cmd::enroll::run(a),
         Command::Adapt(a) => cmd::adapt::run(a),

@@ -161,6 +161,13 @@ pub fn run(a: EnrollArgs) -> Result<()> {
 fn enroll(a: EnrollArgs, gui: Option<super::window::Ready>) -> Result<()> {
     a.common.apply();
     let (config, _) = facepilot_model::folder::load(&a.model)?;
+    // Enrollment's cuts and fine-tuning read RGB crops; it does not convert them yet.
+    anyhow::ensure!(
+        !config.luma_mesh(),
+        "{}: this model reads the luminance-and-mesh input, which enrollment does not make yet; \
+         enroll from an RGB model (models/default)",
+        a.model.display()
+    );
     let mut classes = config.classes();
     let mut profile = super::profile_for(a.profile.as_deref(), &a.model)?;
     // Gestures the model does not know are custom classes.

@@ -13,6 +13,7 @@ pub mod eval;
 pub mod eval_video;
 pub mod generate;
 pub mod info;
+pub mod mesh_input;
 pub mod predict;
 pub mod robot;
 pub mod ros2;

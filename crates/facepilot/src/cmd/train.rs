@@ -22,6 +22,15 @@ pub enum Split {
     Stratified,
 }
 
+/// What a model's input channels hold.
+#[derive(Debug, Clone, Copy, PartialEq, clap::ValueEnum)]
+pub enum Input {
+    /// The crop's red, green and blue.
+    Rgb,
+    /// The crop's luminance, the face mesh's lips, its brows and outline.
+    LumaMesh,
+}
+
 /// Arguments of `facepilot train`.
 #[derive(Args, Debug)]
 pub struct TrainArgs {
@@ -108,6 +117,12 @@ pub struct TrainArgs {
     /// through one ideal camera; real ones come through many). 0 = none.
     #[arg(long, default_value_t = 0.0, value_parser = super::share)]
     camera_look: f32,
+    /// What the data's frames hold: the camera's RGB, or (`luma-mesh`) a face mesh's lines over
+    /// the luminance, as `facepilot mesh-input` writes them; recorded in config.json, so the live
+    /// path converts its crops the same way. With --init-model an RGB model's first
+    /// convolution is converted to start from (docs/training.md).
+    #[arg(long, value_enum, default_value_t = Input::Rgb)]
+    input: Input,
     #[command(flatten)]
     common: Common,
 }
@@ -200,6 +215,42 @@ fn load(path: &Path, classes: Option<&[String]>, size: usize, span: usize, quiet
     Ok(set)
 }
 
+/// Whether the model whose weights are `weights` reads the luma-and-mesh input, by the
+/// `config.json` beside it (a model folder's or a run folder's); none there: an RGB model.
+fn reads_luma_mesh(weights: &std::path::Path) -> Result<bool> {
+    let path = weights.with_file_name("config.json");
+    if !path.is_file() {
+        return Ok(false);
+    }
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let config: GbaConfig =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a model's config", path.display()))?;
+    Ok(config.luma_mesh())
+}
+
+/// An RGB model's weights with the first convolution converted for the luma-and-mesh input
+/// (`facepilot_model::luma_stem`), written with its config (`input` set) into
+/// `OUT/init_luma_mesh/` as the run's starting point.
+fn luma_mesh_start(weights: &std::path::Path, out: &std::path::Path) -> Result<PathBuf> {
+    let config_path = weights.with_file_name("config.json");
+    let text = std::fs::read_to_string(&config_path)
+        .with_context(|| format!("--init-model {}: reading the config.json beside it", weights.display()))?;
+    let mut config: GbaConfig =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a model's config", config_path.display()))?;
+    config.input = Some(facepilot_model::INPUT_LUMA_MESH.to_string());
+    let mut file = facepilot_model::weights::TensorFile::read(weights)?;
+    facepilot_model::luma_stem::rgb_to_luma_mesh(&mut file)
+        .map_err(|e| anyhow::anyhow!("--init-model {}: {e}", weights.display()))?;
+    let dir = out.join("init_luma_mesh");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let path = dir.join("model.safetensors");
+    file.write(&path)?;
+    let config_out = dir.join("config.json");
+    std::fs::write(&config_out, serde_json::to_string_pretty(&config)?)
+        .with_context(|| format!("writing {}", config_out.display()))?;
+    Ok(path)
+}
+
 /// Runs `facepilot train`.
 pub fn run(a: TrainArgs) -> Result<()> {
     a.common.apply();
@@ -221,13 +272,16 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
         None => None,
     };
-    let config = GbaConfig::new()
+    let mut config = GbaConfig::new()
         .with_width(a.width)
         .with_num_classes(set.classes.len())
         .with_image_size(a.size)
         .with_frames(a.frames)
         .with_frame_stride(a.stride)
         .with_class_names(set.classes.clone());
+    if a.input == Input::LumaMesh {
+        config.input = Some(facepilot_model::INPUT_LUMA_MESH.to_string());
+    }
     config.validate().map_err(|e| anyhow::anyhow!("invalid model settings: {e}"))?;
     let opts = TrainOptions {
         epochs: a.epochs,
@@ -259,6 +313,13 @@ pub fn run(a: TrainArgs) -> Result<()> {
             p.display()
         );
     }
+    let init_model = match init_model {
+        Some(p) if a.input == Input::LumaMesh && !reads_luma_mesh(&p)? => Some(luma_mesh_start(&p, &a.out)?),
+        Some(p) if a.input == Input::Rgb && reads_luma_mesh(&p)? => {
+            bail!("--init-model {} reads the luminance-and-mesh input: train it with --input luma-mesh", p.display())
+        }
+        other => other,
+    };
     let init = || match (&init_model, &a.init_backbone, a.resume) {
         (_, _, true) => Init::Resume,
         (Some(p), _, false) => Init::Model(p.clone()),

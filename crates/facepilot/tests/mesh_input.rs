@@ -1,0 +1,192 @@
+//! `facepilot mesh-input` on a `gen` folder, a luma-and-mesh model where it can and cannot be
+//! read, and their errors.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+mod common;
+
+fn facepilot(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_facepilot")).args(args).output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Every file under `dir`, relative to it, sorted.
+fn files(dir: &Path) -> Vec<PathBuf> {
+    fn walk(root: &Path, dir: &Path, out: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                out.push(p.strip_prefix(root).unwrap().to_path_buf());
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(dir, dir, &mut out);
+    out.sort();
+    out
+}
+
+/// Two classes of one drawn subject, 2 clips each of `frames` frames, at the model's 80 px.
+fn small_gen(dir: &Path, frames: usize) -> PathBuf {
+    let data = dir.join("data");
+    let (ok, _, err) = facepilot(&[
+        "gen",
+        "--out",
+        data.to_str().unwrap(),
+        "--subjects",
+        "1",
+        "--clips-per-class",
+        "2",
+        "--frames",
+        &frames.to_string(),
+        "--size",
+        "80",
+        "--classes",
+        "smile,mouth_open",
+        "-q",
+    ]);
+    assert!(ok, "{err}");
+    data
+}
+
+/// The shipped model's folder copied with `"input"` set in its config.
+fn model_with_input(dir: &Path, input: &str) -> PathBuf {
+    let model = dir.join(format!("model_{input}"));
+    std::fs::create_dir_all(&model).unwrap();
+    for f in ["model.safetensors", "config.json"] {
+        std::fs::copy(common::model_dir().join(f), model.join(f)).unwrap();
+    }
+    let path = model.join("config.json");
+    let mut config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    config["input"] = serde_json::Value::String(input.into());
+    std::fs::write(&path, config.to_string()).unwrap();
+    model
+}
+
+/// Every frame is converted (the other files copied): the luminance in channel 0, and on most
+/// drawn faces the mesh's lips in channel 1.
+#[test]
+fn mesh_input_converts_every_frame_of_a_gen_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = small_gen(dir.path(), 4);
+    let out = dir.path().join("mesh");
+    let (ok, _, err) =
+        facepilot(&["mesh-input", "--data", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"]);
+    assert!(ok, "{err}");
+    let (from, to) = (files(&data), files(&out));
+    assert_eq!(from.len(), to.len(), "{from:?} against {to:?}");
+    let (mut frames, mut with_lips) = (0, 0);
+    for rel in &from {
+        if rel.extension().is_some_and(|e| e == "png") {
+            let src = image::open(data.join(rel)).unwrap().to_rgb8();
+            let dst = image::open(out.join(rel)).unwrap().to_rgb8();
+            assert_eq!(src.dimensions(), dst.dimensions());
+            for (a, b) in src.pixels().zip(dst.pixels()) {
+                let luma = 0.299 * a[0] as f32 + 0.587 * a[1] as f32 + 0.114 * a[2] as f32;
+                assert!((luma - b[0] as f32).abs() <= 1.0, "{rel:?}: luma {luma} written as {}", b[0]);
+            }
+            frames += 1;
+            with_lips += dst.pixels().any(|p| p[1] > 128) as usize;
+        } else {
+            assert!(to.contains(rel), "{rel:?} not copied");
+        }
+    }
+    assert_eq!(frames, 2 * 2 * 4);
+    assert!(with_lips * 4 >= frames * 3, "lips drawn on {with_lips} of {frames} frames");
+}
+
+#[test]
+fn mesh_input_errors_name_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, _, err) = facepilot(&["mesh-input", "--data", "/no/such/data", "--out", "/tmp/x"]);
+    assert!(!ok && err.contains("/no/such/data"), "{err}");
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let out = dir.path().join("out");
+    let (ok, _, err) = facepilot(&["mesh-input", "--data", empty.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(!ok && err.contains("no PNG or JPEG frames"), "{err}");
+    let inside = empty.join("mesh");
+    let (ok, _, err) = facepilot(&["mesh-input", "--data", empty.to_str().unwrap(), "--out", inside.to_str().unwrap()]);
+    assert!(!ok && err.contains("inside --data"), "{err}");
+    let (ok, _, err) = facepilot(&[
+        "mesh-input",
+        "--data",
+        empty.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--soften-luma",
+        "2",
+    ]);
+    assert!(!ok && err.contains("--soften-luma"), "{err}");
+}
+
+/// The live path converts each crop for a luma-and-mesh model (the same weights read it
+/// otherwise than RGB); an input it does not know is refused when the model loads; enrollment
+/// and an RGB fine-tuning refuse such a model.
+#[test]
+fn a_luma_mesh_model_is_read_where_it_can_be_and_refused_elsewhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = model_with_input(dir.path(), "luma_mesh");
+    let labels = dir.path().join("labels.txt");
+    std::fs::write(&labels, "0 1 neutral\n").unwrap();
+    let labels = labels.to_str().unwrap();
+    let (rgb_trace, mesh_trace) = (dir.path().join("rgb.csv"), dir.path().join("mesh.csv"));
+    let source = ["--source", "synthetic:90005", "--labels", labels, "--calibrate", "0", "--json", "--trace"];
+    let (ok, _, err) =
+        common::run_on_shipped_model("eval-video", &[&source[..], &[rgb_trace.to_str().unwrap()]].concat());
+    assert!(ok, "{err}");
+    let (ok, out, err) = facepilot(
+        &[&["eval-video", "--model", model.to_str().unwrap()], &source[..], &[mesh_trace.to_str().unwrap()]].concat(),
+    );
+    assert!(ok, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["face_found"], v["face_frames"], "{v}");
+    let (rgb, mesh) = (std::fs::read_to_string(&rgb_trace).unwrap(), std::fs::read_to_string(&mesh_trace).unwrap());
+    assert_eq!(rgb.lines().count(), mesh.lines().count());
+    assert_ne!(rgb, mesh, "the same probabilities with and without the conversion");
+
+    let bogus = model_with_input(dir.path(), "infrared");
+    let (ok, _, err) = facepilot(&[
+        "eval-video",
+        "--model",
+        bogus.to_str().unwrap(),
+        "--source",
+        "synthetic:90005",
+        "--labels",
+        labels,
+    ]);
+    assert!(!ok && err.contains("infrared"), "{err}");
+
+    let (ok, _, err) = facepilot(&[
+        "enroll",
+        "--model",
+        model.to_str().unwrap(),
+        "--source",
+        "synthetic:5",
+        "--out",
+        dir.path().join("me").to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("luminance-and-mesh"), "{err}");
+
+    // Clips as long as the shipped model's window (8 frames, stride 2).
+    let data = small_gen(dir.path(), 16);
+    let (ok, _, err) = facepilot(&[
+        "train",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        dir.path().join("run").to_str().unwrap(),
+        "--init-model",
+        model.to_str().unwrap(),
+        "--epochs",
+        "1",
+    ]);
+    assert!(!ok && err.contains("--input luma-mesh"), "{err}");
+}

@@ -2,18 +2,8 @@
 //! read, and their errors.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 mod common;
-
-fn facepilot(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_facepilot")).args(args).output().unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
 
 /// Every file under `dir`, relative to it, sorted.
 fn files(dir: &Path) -> Vec<PathBuf> {
@@ -36,7 +26,7 @@ fn files(dir: &Path) -> Vec<PathBuf> {
 /// Two classes of one drawn subject, 2 clips each of `frames` frames, at the model's 80 px.
 fn small_gen(dir: &Path, frames: usize) -> PathBuf {
     let data = dir.join("data");
-    let (ok, _, err) = facepilot(&[
+    let (ok, _, err) = common::run(&[
         "gen",
         "--out",
         data.to_str().unwrap(),
@@ -78,7 +68,7 @@ fn mesh_input_converts_every_frame_of_a_gen_folder() {
     let data = small_gen(dir.path(), 4);
     let out = dir.path().join("mesh");
     let (ok, _, err) =
-        facepilot(&["mesh-input", "--data", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"]);
+        common::run(&["mesh-input", "--data", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"]);
     assert!(ok, "{err}");
     let (from, to) = (files(&data), files(&out));
     assert_eq!(from.len(), to.len(), "{from:?} against {to:?}");
@@ -105,17 +95,18 @@ fn mesh_input_converts_every_frame_of_a_gen_folder() {
 #[test]
 fn mesh_input_errors_name_the_problem() {
     let dir = tempfile::tempdir().unwrap();
-    let (ok, _, err) = facepilot(&["mesh-input", "--data", "/no/such/data", "--out", "/tmp/x"]);
+    let (ok, _, err) = common::run(&["mesh-input", "--data", "/no/such/data", "--out", "/tmp/x"]);
     assert!(!ok && err.contains("/no/such/data"), "{err}");
     let empty = dir.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
     let out = dir.path().join("out");
-    let (ok, _, err) = facepilot(&["mesh-input", "--data", empty.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let (ok, _, err) = common::run(&["mesh-input", "--data", empty.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(!ok && err.contains("no PNG or JPEG frames"), "{err}");
     let inside = empty.join("mesh");
-    let (ok, _, err) = facepilot(&["mesh-input", "--data", empty.to_str().unwrap(), "--out", inside.to_str().unwrap()]);
+    let (ok, _, err) =
+        common::run(&["mesh-input", "--data", empty.to_str().unwrap(), "--out", inside.to_str().unwrap()]);
     assert!(!ok && err.contains("inside --data"), "{err}");
-    let (ok, _, err) = facepilot(&[
+    let (ok, _, err) = common::run(&[
         "mesh-input",
         "--data",
         empty.to_str().unwrap(),
@@ -142,7 +133,7 @@ fn a_luma_mesh_model_is_read_where_it_can_be_and_refused_elsewhere() {
     let (ok, _, err) =
         common::run_on_shipped_model("eval-video", &[&source[..], &[rgb_trace.to_str().unwrap()]].concat());
     assert!(ok, "{err}");
-    let (ok, out, err) = facepilot(
+    let (ok, out, err) = common::run(
         &[&["eval-video", "--model", model.to_str().unwrap()], &source[..], &[mesh_trace.to_str().unwrap()]].concat(),
     );
     assert!(ok, "{err}");
@@ -153,7 +144,7 @@ fn a_luma_mesh_model_is_read_where_it_can_be_and_refused_elsewhere() {
     assert_ne!(rgb, mesh, "the same probabilities with and without the conversion");
 
     let bogus = model_with_input(dir.path(), "infrared");
-    let (ok, _, err) = facepilot(&[
+    let (ok, _, err) = common::run(&[
         "eval-video",
         "--model",
         bogus.to_str().unwrap(),
@@ -164,7 +155,7 @@ fn a_luma_mesh_model_is_read_where_it_can_be_and_refused_elsewhere() {
     ]);
     assert!(!ok && err.contains("infrared"), "{err}");
 
-    let (ok, _, err) = facepilot(&[
+    let (ok, _, err) = common::run(&[
         "enroll",
         "--model",
         model.to_str().unwrap(),
@@ -177,7 +168,7 @@ fn a_luma_mesh_model_is_read_where_it_can_be_and_refused_elsewhere() {
 
     // Clips as long as the shipped model's window (8 frames, stride 2).
     let data = small_gen(dir.path(), 16);
-    let (ok, _, err) = facepilot(&[
+    let (ok, _, err) = common::run(&[
         "train",
         "--data",
         data.to_str().unwrap(),

@@ -97,11 +97,7 @@ pub struct Raw {
 }
 
 fn take(w: &HashMap<String, Initializer>, name: &str, dims: &[usize]) -> Result<Vec<f32>, String> {
-    let t = w.get(&format!("{PREFIX}{name}")).ok_or_else(|| format!("no weight {name}"))?;
-    if t.dims != dims {
-        return Err(format!("{name} has dims {:?}, not {dims:?}", t.dims));
-    }
-    Ok(t.values.clone())
+    super::onnx::take(w, &format!("{PREFIX}{name}"), dims)
 }
 
 fn conv(

@@ -13,6 +13,15 @@ pub struct Initializer {
     pub values: Vec<f32>,
 }
 
+/// The values of the weight `key` of a network's weights, checked to have the shape `dims`.
+pub(crate) fn take(w: &HashMap<String, Initializer>, key: &str, dims: &[usize]) -> Result<Vec<f32>, String> {
+    let t = w.get(key).ok_or_else(|| format!("no weight {key}"))?;
+    if t.dims != dims {
+        return Err(format!("{key} has shape {:?}, not {dims:?}", t.dims));
+    }
+    Ok(t.values.clone())
+}
+
 /// A protobuf field: number, and its payload (varint value, or bytes of a length-delimited or
 /// fixed field).
 enum Field<'a> {

@@ -10,7 +10,7 @@
 use std::collections::HashMap;
 
 use crate::blazeface::net::{Pointwise, depthwise, maxpool, sized};
-use crate::blazeface::onnx::Initializer;
+use crate::blazeface::onnx::{Initializer, take};
 
 /// The input side.
 pub const INPUT: usize = 192;
@@ -95,14 +95,6 @@ pub struct Scratch {
     pooled: Vec<f32>,
     padded: Vec<f32>,
     split: Vec<f32>,
-}
-
-fn take(w: &HashMap<String, Initializer>, name: &str, shape: &[usize]) -> Result<Vec<f32>, String> {
-    let t = w.get(name).ok_or_else(|| format!("no weight {name}"))?;
-    if t.dims != shape {
-        return Err(format!("{name} has shape {:?}, not {shape:?}", t.dims));
-    }
-    Ok(t.values.clone())
 }
 
 /// `[o, kh, kw, c]` (TFLite's OHWI) to `[o, c, kh, kw]`, the order of our im2col rows and of a

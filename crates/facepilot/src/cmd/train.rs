@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use burn::config::Config;
 use clap::{Args, ValueEnum};
 use facepilot_model::GbaConfig;
 use facepilot_train::cv::{self, SplitKind};
@@ -215,28 +216,18 @@ fn load(path: &Path, classes: Option<&[String]>, size: usize, span: usize, quiet
     Ok(set)
 }
 
-/// Whether the model whose weights are `weights` reads the luma-and-mesh input, by the
-/// `config.json` beside it (a model folder's or a run folder's); none there: an RGB model.
-fn reads_luma_mesh(weights: &std::path::Path) -> Result<bool> {
-    let path = weights.with_file_name("config.json");
-    if !path.is_file() {
-        return Ok(false);
-    }
-    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let config: GbaConfig =
-        serde_json::from_str(&text).with_context(|| format!("{}: not a model's config", path.display()))?;
-    Ok(config.luma_mesh())
+/// The `config.json` beside a model's weights (a model folder's or a run folder's), if any.
+fn config_beside(weights: &Path) -> Result<Option<GbaConfig>> {
+    let Some(path) = facepilot_model::gba::config_path(weights) else { return Ok(None) };
+    let config =
+        GbaConfig::load(&path).map_err(|e| anyhow::anyhow!("{}: not a model's config: {e}", path.display()))?;
+    Ok(Some(config))
 }
 
 /// An RGB model's weights with the first convolution converted for the luma-and-mesh input
-/// (`facepilot_model::luma_stem`), written with its config (`input` set) into
+/// (`facepilot_model::luma_stem`), written with its `config` (`input` set) into
 /// `OUT/init_luma_mesh/` as the run's starting point.
-fn luma_mesh_start(weights: &std::path::Path, out: &std::path::Path) -> Result<PathBuf> {
-    let config_path = weights.with_file_name("config.json");
-    let text = std::fs::read_to_string(&config_path)
-        .with_context(|| format!("--init-model {}: reading the config.json beside it", weights.display()))?;
-    let mut config: GbaConfig =
-        serde_json::from_str(&text).with_context(|| format!("{}: not a model's config", config_path.display()))?;
+fn luma_mesh_start(weights: &Path, mut config: GbaConfig, out: &Path) -> Result<PathBuf> {
     config.input = Some(facepilot_model::INPUT_LUMA_MESH.to_string());
     let mut file = facepilot_model::weights::TensorFile::read(weights)?;
     facepilot_model::luma_stem::rgb_to_luma_mesh(&mut file)
@@ -246,8 +237,7 @@ fn luma_mesh_start(weights: &std::path::Path, out: &std::path::Path) -> Result<P
     let path = dir.join("model.safetensors");
     file.write(&path)?;
     let config_out = dir.join("config.json");
-    std::fs::write(&config_out, serde_json::to_string_pretty(&config)?)
-        .with_context(|| format!("writing {}", config_out.display()))?;
+    config.save(&config_out).with_context(|| format!("writing {}", config_out.display()))?;
     Ok(path)
 }
 
@@ -314,11 +304,20 @@ pub fn run(a: TrainArgs) -> Result<()> {
         );
     }
     let init_model = match init_model {
-        Some(p) if a.input == Input::LumaMesh && !reads_luma_mesh(&p)? => Some(luma_mesh_start(&p, &a.out)?),
-        Some(p) if a.input == Input::Rgb && reads_luma_mesh(&p)? => {
-            bail!("--init-model {} reads the luminance-and-mesh input: train it with --input luma-mesh", p.display())
-        }
-        other => other,
+        Some(p) => match (a.input, config_beside(&p)?) {
+            (Input::LumaMesh, Some(c)) if !c.luma_mesh() => Some(luma_mesh_start(&p, c, &a.out)?),
+            (Input::LumaMesh, None) => {
+                bail!("--init-model {}: reading the config.json beside it: none there", p.display())
+            }
+            (Input::Rgb, Some(c)) if c.luma_mesh() => {
+                bail!(
+                    "--init-model {} reads the luminance-and-mesh input: train it with --input luma-mesh",
+                    p.display()
+                )
+            }
+            _ => Some(p),
+        },
+        None => None,
     };
     let init = || match (&init_model, &a.init_backbone, a.resume) {
         (_, _, true) => Init::Resume,

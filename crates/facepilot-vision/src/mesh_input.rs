@@ -46,9 +46,38 @@ impl MeshInput {
     /// A `side × side` RGB crop as the shared input (the same size, interleaved bytes); its
     /// lines left blank where the mesh finds no face.
     pub fn convert(&mut self, crop: &[u8], side: usize) -> Vec<u8> {
-        let mesh = self.mesh.crop_landmarks(crop, side).filter(|m| m.presence >= MIN_PRESENCE);
-        draw(crop, side, mesh.as_ref())
+        self.convert_with_mesh(crop, side).0
     }
+
+    /// The same, and the mesh it drew (`None` where it found no face).
+    pub fn convert_with_mesh(&mut self, crop: &[u8], side: usize) -> (Vec<u8>, Option<Mesh>) {
+        let mesh = self.mesh.crop_landmarks(crop, side).filter(|m| m.presence >= MIN_PRESENCE);
+        (draw(crop, side, mesh.as_ref()), mesh)
+    }
+}
+
+/// The box around both eyes, lids and corners (`[x0, y0, x1, y1]`, crop pixels) that
+/// `soften_luma` can leave sharp: the lids are read from the luminance only (the mesh does not
+/// follow our drawn lids), so softening them would make a blink look like a resting face. It
+/// reaches a tenth of the eye distance past the corners and lids, short of the brows (about
+/// 0.22 of it above the lids).
+pub fn eye_box(mesh: &Mesh) -> Option<[f32; 4]> {
+    use crate::face_mesh::point::*;
+    let at = |i: usize| mesh.points.get(i).map(|p| (p[0], p[1]));
+    let (l, r) = (at(EYE_OUTER_LEFT)?, at(EYE_OUTER_RIGHT)?);
+    let d = ((r.0 - l.0).powi(2) + (r.1 - l.1).powi(2)).sqrt();
+    let pts = [l, r, at(LID_UPPER_LEFT)?, at(LID_LOWER_LEFT)?, at(LID_UPPER_RIGHT)?, at(LID_LOWER_RIGHT)?];
+    if !d.is_finite() || d < 1.0 || pts.iter().any(|p| !p.0.is_finite() || !p.1.is_finite()) {
+        return None;
+    }
+    let m = 0.1 * d;
+    let fold = |f: fn(f32, f32) -> f32, init: f32, x: bool| pts.iter().map(|p| if x { p.0 } else { p.1 }).fold(init, f);
+    Some([
+        fold(f32::min, f32::INFINITY, true) - m,
+        fold(f32::min, f32::INFINITY, false) - m,
+        fold(f32::max, f32::NEG_INFINITY, true) + m,
+        fold(f32::max, f32::NEG_INFINITY, false) + m,
+    ])
 }
 
 /// The shared input from a crop and its mesh (points in the crop's pixels), `None` for none.
@@ -85,8 +114,9 @@ pub fn draw(crop: &[u8], side: usize, mesh: Option<&Mesh>) -> Vec<u8> {
 /// Gaussian of `0.8·radius` px) and halves its contrast about its mean, the lines kept: a
 /// training augmentation (`mesh-input --soften-luma`) that takes from the luminance the fine
 /// shading and texture in which drawn and real faces differ, so the network learns to read the
-/// mouth and brows from the lines.
-pub fn soften_luma(input: &mut [u8], side: usize, radius: usize) {
+/// mouth and brows from the lines. Inside `keep` (an [`eye_box`]) the luminance is left as it
+/// was, blending into the softened one over 2 px at its edge.
+pub fn soften_luma(input: &mut [u8], side: usize, radius: usize, keep: Option<[f32; 4]>) {
     let n = side * side;
     if input.len() < n * 3 || side == 0 {
         return;
@@ -96,8 +126,14 @@ pub fn soften_luma(input: &mut [u8], side: usize, radius: usize) {
         y = box_blur(&box_blur(&y, side, radius, true), side, radius, false);
     }
     let mean = y.iter().sum::<f32>() / n as f32;
-    for (px, v) in input.chunks_exact_mut(3).zip(&y) {
-        px[0] = (mean + 0.5 * (v - mean)).round().clamp(0.0, 255.0) as u8;
+    for (i, (px, v)) in input.chunks_exact_mut(3).zip(&y).enumerate() {
+        let soft = mean + 0.5 * (v - mean);
+        // How far inside the kept box the pixel's centre lies, in px: 2 or more keeps it all.
+        let inside = keep.map_or(0.0, |[x0, y0, x1, y1]| {
+            let (x, yy) = ((i % side) as f32 + 0.5, (i / side) as f32 + 0.5);
+            ((x - x0).min(x1 - x).min(yy - y0).min(y1 - yy) / 2.0).clamp(0.0, 1.0)
+        });
+        px[0] = (inside * px[0] as f32 + (1.0 - inside) * soft).round().clamp(0.0, 255.0) as u8;
     }
 }
 
@@ -225,13 +261,38 @@ mod tests {
         let mut input = draw(&crop, side, None);
         input[1] = 255;
         input[(5 * side + 3) * 3 + 2] = 128;
-        soften_luma(&mut input, side, 2);
+        let sharp = input.clone();
+        let mut kept = input.clone();
+        soften_luma(&mut input, side, 2, None);
         let luma = |x: usize| input[(8 * side + x) * 3];
         // The step is spread over the blur's width, and its range halved about the mean (100).
         assert!(luma(0) >= 49 && luma(0) <= 51, "{}", luma(0));
         assert!(luma(15) >= 149 && luma(15) <= 151, "{}", luma(15));
         assert!(luma(7) > luma(4) && luma(7) < luma(11), "{} {} {}", luma(4), luma(7), luma(11));
         assert_eq!((input[1], input[(5 * side + 3) * 3 + 2]), (255, 128));
+        // An eye box keeps its inside sharp and softens the rest as before.
+        soften_luma(&mut kept, side, 2, Some([3.0, 1.0, 13.0, 8.0]));
+        let at = |v: &[u8], x: usize, y: usize| v[(y * side + x) * 3];
+        assert_eq!((at(&kept, 7, 4), at(&kept, 8, 4)), (at(&sharp, 7, 4), at(&sharp, 8, 4)), "inside: as it was");
+        assert_eq!(at(&kept, 7, 10), at(&input, 7, 10), "outside: softened");
+        assert_eq!(at(&kept, 0, 4), at(&input, 0, 4));
+    }
+
+    #[test]
+    fn the_eye_box_spans_both_eyes_and_stops_short_of_the_brows() {
+        use crate::face_mesh::point::*;
+        let m = mesh_with(|i| match i {
+            EYE_OUTER_LEFT => (20.0, 30.0),
+            EYE_OUTER_RIGHT => (60.0, 30.0),
+            LID_UPPER_LEFT | LID_UPPER_RIGHT => (30.0, 27.0),
+            LID_LOWER_LEFT | LID_LOWER_RIGHT => (30.0, 33.0),
+            _ => (40.0, 40.0),
+        });
+        let [x0, y0, x1, y1] = eye_box(&m).unwrap();
+        assert_eq!((x0, x1), (16.0, 64.0));
+        assert_eq!((y0, y1), (23.0, 37.0));
+        assert!(y0 > 27.0 - 0.22 * 40.0, "the brows stay outside");
+        assert!(eye_box(&mesh_with(|_| (5.0, 5.0))).is_none(), "collapsed eyes give no box");
     }
 
     #[test]

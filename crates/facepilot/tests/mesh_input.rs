@@ -92,6 +92,49 @@ fn mesh_input_converts_every_frame_of_a_gen_folder() {
     assert!(with_lips * 4 >= frames * 3, "lips drawn on {with_lips} of {frames} frames");
 }
 
+/// `--soften-luma 1` softens every clip's luminance and keeps the lines; with
+/// `--soften-keep-eyes` a band across the eyes (upper half of the face) keeps its luminance.
+#[test]
+fn softening_keeps_the_lines_and_on_request_the_eyes() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = small_gen(dir.path(), 2);
+    let convert = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["mesh-input", "--data", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"];
+        args.extend_from_slice(extra);
+        let (ok, _, err) = common::run(&args);
+        assert!(ok, "{err}");
+        out
+    };
+    let plain = convert("plain", &[]);
+    let soft = convert("soft", &["--soften-luma", "1"]);
+    let eyes = convert("eyes", &["--soften-luma", "1", "--soften-keep-eyes"]);
+    let mut frames = 0;
+    for rel in files(&plain).iter().filter(|r| r.extension().is_some_and(|e| e == "png")) {
+        let [p, s, e] = [&plain, &soft, &eyes].map(|d| image::open(d.join(rel)).unwrap().to_rgb8());
+        let side = p.width() as usize;
+        let (mut changed, mut kept, mut kept_low) = (0, 0, 0);
+        for (i, ((a, b), c)) in p.pixels().zip(s.pixels()).zip(e.pixels()).enumerate() {
+            assert_eq!((a[1], a[2]), (b[1], b[2]), "{rel:?}: softening moved the lines");
+            assert_eq!((a[1], a[2]), (c[1], c[2]), "{rel:?}");
+            changed += (a[0] != b[0]) as usize;
+            if a[0] == c[0] && a[0] != b[0] {
+                kept += 1;
+                kept_low += (i / side > side * 3 / 5) as usize;
+            }
+        }
+        let n = side * side;
+        assert!(changed * 2 > n, "{rel:?}: only {changed} of {n} pixels softened");
+        if p.pixels().any(|px| px[2] > 128) {
+            // A face was found: its eyes' band kept, nothing of the mouth's rows.
+            assert!(kept * 20 > n, "{rel:?}: only {kept} of {n} pixels kept sharp");
+            assert!(kept_low * 50 < kept, "{rel:?}: {kept_low} of the {kept} kept pixels below the eyes");
+        }
+        frames += 1;
+    }
+    assert_eq!(frames, 2 * 2 * 2);
+}
+
 #[test]
 fn mesh_input_errors_name_the_problem() {
     let dir = tempfile::tempdir().unwrap();

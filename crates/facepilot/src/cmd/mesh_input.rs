@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use facepilot_data::dataset::is_picture;
 use facepilot_gestures::{Square, crop_resize};
-use facepilot_vision::mesh_input::{MeshInput, soften_luma};
+use facepilot_vision::mesh_input::{MeshInput, eye_box, soften_luma};
 
 use super::Common;
 
@@ -32,6 +32,11 @@ pub struct MeshInputArgs {
     /// The softening's blur: a box of this radius (px), twice.
     #[arg(long, default_value_t = 3)]
     soften_radius: usize,
+    /// Leave the eyes sharp in the softened clips (a box around the mesh's lids and corners):
+    /// blinks and winks are read from the luminance alone, so a softened blink otherwise looks
+    /// like a resting face.
+    #[arg(long)]
+    soften_keep_eyes: bool,
     #[command(flatten)]
     common: Common,
 }
@@ -66,7 +71,8 @@ pub fn run(a: MeshInputArgs) -> Result<()> {
                 s.spawn(move || -> Result<()> {
                     let mut mesh = MeshInput::new().map_err(anyhow::Error::msg)?;
                     for rel in pictures.iter().skip(k).step_by(threads) {
-                        let soften = (softened(rel, a.soften_luma)).then_some(a.soften_radius);
+                        let soften = (softened(rel, a.soften_luma))
+                            .then_some(Soften { radius: a.soften_radius, keep_eyes: a.soften_keep_eyes });
                         convert(&mut mesh, &a.data.join(rel), &a.out.join(rel).with_extension("png"), soften)?;
                         let n = done.fetch_add(1, Ordering::Relaxed) + 1;
                         if !quiet && (n % 500 == 0 || n == pictures.len()) {
@@ -101,16 +107,24 @@ fn softened(rel: &Path, share: f32) -> bool {
     ((h >> 11) as f64 / (1u64 << 53) as f64) < share as f64
 }
 
-/// One frame: its centred square through the face mesh (its luminance softened with this blur
-/// radius, if any), written as a PNG.
-fn convert(mesh: &mut MeshInput, from: &Path, to: &Path, soften: Option<usize>) -> Result<()> {
+/// How a softened clip's frames are softened.
+#[derive(Clone, Copy)]
+struct Soften {
+    radius: usize,
+    keep_eyes: bool,
+}
+
+/// One frame: its centred square through the face mesh (its luminance softened, if asked),
+/// written as a PNG.
+fn convert(mesh: &mut MeshInput, from: &Path, to: &Path, soften: Option<Soften>) -> Result<()> {
     let img = image::open(from).with_context(|| format!("reading {}", from.display()))?.to_rgb8();
     let (w, h) = (img.width() as usize, img.height() as usize);
     let side = w.min(h);
     let crop = if w == h { img.into_raw() } else { crop_resize(img.as_raw(), w, h, Square::centred(w, h), side) };
-    let mut out = mesh.convert(&crop, side);
-    if let Some(radius) = soften {
-        soften_luma(&mut out, side, radius);
+    let (mut out, found) = mesh.convert_with_mesh(&crop, side);
+    if let Some(Soften { radius, keep_eyes }) = soften {
+        let keep = if keep_eyes { found.as_ref().and_then(eye_box) } else { None };
+        soften_luma(&mut out, side, radius, keep);
     }
     create_parent(to)?;
     image::save_buffer(to, &out, side as u32, side as u32, image::ExtendedColorType::Rgb8)

@@ -53,6 +53,10 @@ pub struct GbaConfig {
     /// ([`INPUT_LUMA_MESH`]), the crop's luminance and a face mesh's lines drawn over it
     /// (`facepilot_vision::mesh_input`), an input real and drawn faces share.
     pub input: Option<String>,
+    /// For a `"luma_mesh"` model trained on softened luminance (`mesh-input --soften-luma 1
+    /// --soften-keep-eyes --soften-radius R`): the blur radius R with which the live path
+    /// softens each crop's luminance outside the eyes the same way. Absent: not softened.
+    pub soften_luma: Option<usize>,
 }
 
 /// The `input` of a model that reads the crop's luminance and a face mesh's lips, brows and outline.
@@ -152,6 +156,12 @@ impl GbaConfig {
         }
         if let Some(i) = self.input.as_deref().filter(|i| *i != INPUT_LUMA_MESH) {
             return Err(format!("input {i:?} is not known (absent for RGB, or \"{INPUT_LUMA_MESH}\")"));
+        }
+        if self.soften_luma.is_some() && !self.luma_mesh() {
+            return Err(format!("soften_luma is for an \"input\": \"{INPUT_LUMA_MESH}\" model only"));
+        }
+        if self.soften_luma.is_some_and(|r| r == 0 || r > 16) {
+            return Err(format!("soften_luma {:?} must be a blur radius of 1–16 px", self.soften_luma));
         }
         if self.image_size < 32 {
             return Err(format!("image_size {} must be at least 32 (GhostNet's stride)", self.image_size));

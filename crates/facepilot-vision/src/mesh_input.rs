@@ -35,21 +35,34 @@ pub use facepilot_model::INPUT_LUMA_MESH as NAME;
 /// The face mesh, ready to turn crops into the shared input.
 pub struct MeshInput {
     mesh: FaceMesh,
+    /// Soften the luminance outside the eyes with this blur radius (a model trained so).
+    soften: Option<usize>,
 }
 
 impl MeshInput {
     /// Loads the embedded face mesh.
     pub fn new() -> Result<Self, String> {
-        Ok(Self { mesh: FaceMesh::new()? })
+        Ok(Self { mesh: FaceMesh::new()?, soften: None })
+    }
+
+    /// The same, every converted crop's luminance then softened outside the eyes with this blur
+    /// radius (a model's `soften_luma`), as `mesh-input --soften-luma 1 --soften-keep-eyes`
+    /// softens its training data.
+    pub fn softened(radius: usize) -> Result<Self, String> {
+        Ok(Self { mesh: FaceMesh::new()?, soften: Some(radius) })
     }
 
     /// A `side × side` RGB crop as the shared input (the same size, interleaved bytes); its
     /// lines left blank where the mesh finds no face.
     pub fn convert(&mut self, crop: &[u8], side: usize) -> Vec<u8> {
-        self.convert_with_mesh(crop, side).0
+        let (mut out, mesh) = self.convert_with_mesh(crop, side);
+        if let Some(radius) = self.soften {
+            soften_luma(&mut out, side, radius, mesh.as_ref().and_then(eye_box));
+        }
+        out
     }
 
-    /// The same, and the mesh it drew (`None` where it found no face).
+    /// The same, never softened, and the mesh it drew (`None` where it found no face).
     pub fn convert_with_mesh(&mut self, crop: &[u8], side: usize) -> (Vec<u8>, Option<Mesh>) {
         let mesh = self.mesh.crop_landmarks(crop, side).filter(|m| m.presence >= MIN_PRESENCE);
         (draw(crop, side, mesh.as_ref()), mesh)

@@ -87,7 +87,11 @@ impl Pipeline {
             awaiting_detection: false,
             done_after_frames: false,
             events: EventEngine::new(profile, &classes),
-            mesh_input: if config.luma_mesh() { Some(MeshInput::new()?) } else { None },
+            mesh_input: match (config.luma_mesh(), config.soften_luma) {
+                (false, _) => None,
+                (true, None) => Some(MeshInput::new()?),
+                (true, Some(radius)) => Some(MeshInput::softened(radius)?),
+            },
             recognizer: StreamingRecognizer::new(config, net),
             classes,
             keep_crop: false,

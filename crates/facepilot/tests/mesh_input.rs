@@ -53,11 +53,16 @@ fn model_with_input(dir: &Path, input: &str) -> PathBuf {
     for f in ["model.safetensors", "config.json"] {
         std::fs::copy(common::model_dir().join(f), model.join(f)).unwrap();
     }
+    set_config(&model, "input", input.into());
+    model
+}
+
+/// Sets one key of a model folder's config.
+fn set_config(model: &Path, key: &str, value: serde_json::Value) {
     let path = model.join("config.json");
     let mut config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    config["input"] = serde_json::Value::String(input.into());
+    config[key] = value;
     std::fs::write(&path, config.to_string()).unwrap();
-    model
 }
 
 /// Every frame is converted (the other files copied): the luminance in channel 0, and on most
@@ -185,6 +190,33 @@ fn a_luma_mesh_model_is_read_where_it_can_be_and_refused_elsewhere() {
     let (rgb, mesh) = (std::fs::read_to_string(&rgb_trace).unwrap(), std::fs::read_to_string(&mesh_trace).unwrap());
     assert_eq!(rgb.lines().count(), mesh.lines().count());
     assert_ne!(rgb, mesh, "the same probabilities with and without the conversion");
+
+    // `soften_luma` softens the live crops too (outside the eyes): other probabilities again.
+    let soft = model_with_input(&dir.path().join("soft"), "luma_mesh");
+    set_config(&soft, "soften_luma", 8.into());
+    let soft_trace = dir.path().join("soft.csv");
+    let (ok, _, err) = common::run(
+        &[&["eval-video", "--model", soft.to_str().unwrap()], &source[..], &[soft_trace.to_str().unwrap()]].concat(),
+    );
+    assert!(ok, "{err}");
+    let softened = std::fs::read_to_string(&soft_trace).unwrap();
+    assert_eq!(softened.lines().count(), mesh.lines().count());
+    assert_ne!(softened, mesh, "the same probabilities with and without softening");
+    for (input, radius, says) in [(serde_json::Value::Null, 8, "only"), ("luma_mesh".into(), 0, "1–16")] {
+        let m = model_with_input(&dir.path().join(format!("bad{radius}")), "luma_mesh");
+        set_config(&m, "input", input);
+        set_config(&m, "soften_luma", radius.into());
+        let (ok, _, err) = common::run(&[
+            "eval-video",
+            "--model",
+            m.to_str().unwrap(),
+            "--source",
+            "synthetic:90005",
+            "--labels",
+            labels,
+        ]);
+        assert!(!ok && err.contains("soften_luma") && err.contains(says), "{err}");
+    }
 
     let bogus = model_with_input(dir.path(), "infrared");
     let (ok, _, err) = common::run(&[

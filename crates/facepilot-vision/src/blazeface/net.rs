@@ -128,36 +128,93 @@ pub(crate) fn depthwise(
     padded: &mut Vec<f32>,
     out: &mut [f32],
 ) {
-    let (ho, wo) = (h / stride, w / stride);
-    let (ph, pw) = (h + 2, w + 2);
+    if stride == 2 {
+        return depthwise_stride2(x, c, (h, w), weight, padded, out);
+    }
+    // Each channel is copied into a zero-bordered plane of pitch w + 2 and the output computed
+    // over that plane flattened, two border columns a row included: one long run of 8-wide
+    // chunks, each read by the 9 taps and stored once, whatever the map's width (the small maps'
+    // rows are 3–12 wide, too short for a loop per row). The valid columns are copied out after.
+    let pw = w + 2;
+    let n = h * pw;
+    // The plane, 2 more (the last row's border columns read 2 past it), then the flat output.
+    let plane_len = (h + 2) * pw + 2;
     padded.clear();
-    padded.resize(ph * pw, 0.0);
+    padded.resize(plane_len + n, 0.0);
+    let (plane, flat) = padded.split_at_mut(plane_len);
     for ch in 0..c {
         let src = &x[ch * h * w..][..h * w];
-        // Zero border all round; stride 2 reads it from (1, 1), i.e. no top/left padding.
         for y in 0..h {
-            padded[(y + 1) * pw + 1..][..w].copy_from_slice(&src[y * w..][..w]);
+            plane[(y + 1) * pw + 1..][..w].copy_from_slice(&src[y * w..][..w]);
+        }
+        let k: [f32; 9] = weight[ch * 9..][..9].try_into().expect("9 taps");
+        let offsets: [usize; 9] = std::array::from_fn(|t| (t / 3) * pw + t % 3);
+        let chunks = n / 8;
+        for i in 0..chunks {
+            let p = i * 8;
+            let mut acc = [0f32; 8];
+            for t in 0..9 {
+                let src: &[f32; 8] = plane[p + offsets[t]..][..8].try_into().expect("8 values");
+                for (a, &v) in acc.iter_mut().zip(src) {
+                    *a += k[t] * v;
+                }
+            }
+            flat[p..p + 8].copy_from_slice(&acc);
+        }
+        for p in chunks * 8..n {
+            flat[p] = (0..9).map(|t| k[t] * plane[p + offsets[t]]).sum();
+        }
+        let o = &mut out[ch * h * w..][..h * w];
+        for y in 0..h {
+            o[y * w..][..w].copy_from_slice(&flat[y * pw..][..w]);
+        }
+    }
+}
+
+/// The stride-2 case (an even map): output (oy, ox) reads input rows and columns 2·o … 2·o + 2,
+/// the last one past the edge reading zero. Each input row is split into its even and odd
+/// columns once, so the three taps of a row read contiguous runs (they vectorise) instead of
+/// gathering every other value.
+#[inline(always)]
+fn depthwise_stride2(
+    x: &[f32],
+    c: usize,
+    (h, w): (usize, usize),
+    weight: &[f32],
+    split: &mut Vec<f32>,
+    out: &mut [f32],
+) {
+    debug_assert!(h % 2 == 0 && w % 2 == 0, "stride-2 depthwise on an odd map");
+    let (ho, wo) = (h / 2, w / 2);
+    // Per input row, and one zero row below the map: `even[0..wo]`, then `odd[0..wo]`.
+    let rw = 2 * wo;
+    split.clear();
+    split.resize((h + 1) * rw, 0.0);
+    for ch in 0..c {
+        let src = &x[ch * h * w..][..h * w];
+        for y in 0..h {
+            let (even, odd) = split[y * rw..][..rw].split_at_mut(wo);
+            for (j, pair) in src[y * w..][..2 * wo].chunks_exact(2).enumerate() {
+                even[j] = pair[0];
+                odd[j] = pair[1];
+            }
         }
         let k = &weight[ch * 9..][..9];
         let o = &mut out[ch * ho * wo..][..ho * wo];
-        let off = if stride == 1 { 0 } else { 1 };
         for oy in 0..ho {
             let row = &mut o[oy * wo..][..wo];
             row.fill(0.0);
             for ky in 0..3 {
-                let py = oy * stride + ky + off;
-                let line = &padded[py * pw..][..pw];
-                for kx in 0..3 {
-                    let kw = k[ky * 3 + kx];
-                    if stride == 1 {
-                        for (r, &v) in row.iter_mut().zip(&line[kx..kx + wo]) {
-                            *r += kw * v;
-                        }
-                    } else {
-                        for (ox, r) in row.iter_mut().enumerate() {
-                            *r += kw * line[ox * 2 + kx + off];
-                        }
-                    }
+                let line = &split[(2 * oy + ky) * rw..][..rw];
+                let (even, odd) = line.split_at(wo);
+                let (k0, k1, k2) = (k[ky * 3], k[ky * 3 + 1], k[ky * 3 + 2]);
+                // Columns 2·ox, 2·ox + 1, 2·ox + 2: even[ox], odd[ox], even[ox + 1] (past the
+                // right edge, zero, for the last ox).
+                for (ox, r) in row.iter_mut().enumerate() {
+                    *r += k0 * even[ox] + k1 * odd[ox];
+                }
+                for (r, &v) in row[..wo - 1].iter_mut().zip(&even[1..]) {
+                    *r += k2 * v;
                 }
             }
         }

@@ -57,6 +57,13 @@ pub struct GbaConfig {
     /// --soften-keep-eyes --soften-radius R`): the blur radius R with which the live path
     /// softens each crop's luminance outside the eyes the same way. Absent: not softened.
     pub soften_luma: Option<usize>,
+    /// A second model folder, relative to this one's (e.g. `"mesh"`), whose reading of each
+    /// window the live path and `eval` fuse with this network's ([`crate::infer::fuse_rows`]):
+    /// a `luma_mesh` network that reads the face mesh's lines, so that a real face's reading
+    /// does not rest on pixels that only drawn faces taught. Absent: this network alone.
+    pub partner: Option<String>,
+    /// The partner's share of the fused log-probabilities, in (0, 1). Absent: 0.5.
+    pub partner_weight: Option<f32>,
 }
 
 /// The `input` of a model that reads the crop's luminance and a face mesh's lips, brows and outline.
@@ -84,6 +91,11 @@ impl GbaConfig {
     /// Whether the network reads the luminance-and-mesh input ([`INPUT_LUMA_MESH`]), not RGB.
     pub fn luma_mesh(&self) -> bool {
         self.input.as_deref() == Some(INPUT_LUMA_MESH)
+    }
+
+    /// The partner's share of the fused reading (`partner_weight`, else 0.5).
+    pub fn partner_share(&self) -> f32 {
+        self.partner_weight.unwrap_or(0.5)
     }
 
     /// Whether inference averages each window with its mirror image (`flip_average`).
@@ -162,6 +174,12 @@ impl GbaConfig {
         }
         if self.soften_luma.is_some_and(|r| r == 0 || r > 16) {
             return Err(format!("soften_luma {:?} must be a blur radius of 1–16 px", self.soften_luma));
+        }
+        if self.partner.as_deref().is_some_and(|p| p.trim().is_empty()) {
+            return Err("partner must name a model folder".into());
+        }
+        if self.partner_weight.is_some_and(|w| !(w > 0.0 && w < 1.0)) {
+            return Err(format!("partner_weight {:?} must be in (0, 1)", self.partner_weight));
         }
         if self.image_size < 32 {
             return Err(format!("image_size {} must be at least 32 (GhostNet's stride)", self.image_size));

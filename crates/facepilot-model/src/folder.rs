@@ -34,6 +34,51 @@ pub fn load(model: &Path) -> Result<(GbaConfig, Gba)> {
     Gba::load(&weights, &crate::infer::cpu()).map_err(|e| ModelError::Load { path: weights, cause: Box::new(e) })
 }
 
+/// The network a model folder's config names as its partner ([`GbaConfig::partner`]), with the
+/// share of the fused reading it gets.
+pub struct Partner {
+    /// The partner's own config (its input, its views).
+    pub config: GbaConfig,
+    /// Its network.
+    pub net: Gba,
+    /// Its share of the fused log-probabilities ([`GbaConfig::partner_share`]).
+    pub weight: f32,
+}
+
+/// Loads the partner that `config`, the config of the model at `model`, names (a folder beside
+/// its weights), checked to read the same windows of the same crops into the same classes;
+/// `None` when it names none.
+pub fn load_partner(model: &Path, config: &GbaConfig) -> Result<Option<Partner>> {
+    let Some(name) = &config.partner else { return Ok(None) };
+    let home = if model.is_file() { model.parent().unwrap_or(Path::new(".")) } else { model };
+    let dir = home.join(name);
+    let (partner, net) = load(&dir)?;
+    let bad = |message: String| ModelError::Folder { path: dir.clone(), message };
+    if partner.partner.is_some() {
+        return Err(bad("a partner may not have a partner of its own".into()));
+    }
+    if partner.classes() != config.classes() {
+        return Err(bad(format!(
+            "its classes ({}) are not its model's ({})",
+            partner.classes().join(", "),
+            config.classes().join(", ")
+        )));
+    }
+    let window = |c: &GbaConfig| (c.image_size, c.frames, c.frame_stride);
+    if window(&partner) != window(config) {
+        return Err(bad(format!(
+            "it reads {}² crops, {} frames {} apart; its model {}², {} frames {} apart",
+            partner.image_size,
+            partner.frames,
+            partner.frame_stride,
+            config.image_size,
+            config.frames,
+            config.frame_stride
+        )));
+    }
+    Ok(Some(Partner { config: partner, net, weight: config.partner_share() }))
+}
+
 /// Writes `model`'s network with the classes `extra` added after its own to `weights` (and its
 /// `config.json` beside it), and returns that config. Each new class's classifier row and bias
 /// are `rows[i]` when given (e.g. imprinted from the class's examples); otherwise a copy of
@@ -81,7 +126,9 @@ pub fn with_new_classes(
     grow(&mut file, "fc.weight", &|i, old| rows.map_or_else(|| old.to_vec(), |r| r[i].0.clone()))?;
     grow(&mut file, "fc.bias", &|i, old| vec![rows.map_or(old[0] - 1.5, |r| r[i].1)])?;
     names.extend(extra.iter().cloned());
-    let widened = GbaConfig { num_classes: names.len(), class_names: names, ..config };
+    // A partner reads the old classes only: the widened network goes alone.
+    let widened =
+        GbaConfig { num_classes: names.len(), class_names: names, partner: None, partner_weight: None, ..config };
     file.write(weights)?;
     let cfg = weights.with_file_name("config.json");
     widened.save(&cfg).map_err(|source| ModelError::Io { path: cfg, source })?;
@@ -105,6 +152,44 @@ mod tests {
         assert_eq!(weights_of(dir.path()).unwrap(), dir.path().join("model.safetensors"));
         let e = load(dir.path()).unwrap_err().to_string();
         assert!(e.starts_with("loading ") && e.contains("model.safetensors"), "{e}");
+    }
+
+    #[test]
+    fn a_partner_is_loaded_beside_its_model_and_must_read_the_same_windows() {
+        let dir = tempfile::tempdir().unwrap();
+        let device = crate::infer::cpu();
+        let base = GbaConfig { width: 0.5, image_size: 32, frames: 2, ..GbaConfig::new() };
+        let save = |rel: &str, config: &GbaConfig| {
+            let path = dir.path().join(rel).join("model.safetensors");
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            Gba::new(config, &device).unwrap().save(config, &path).unwrap();
+        };
+        let main = GbaConfig { partner: Some("mesh".into()), ..base.clone() };
+        save("m", &main);
+        let model = dir.path().join("m");
+        let e = load_partner(&model, &main).err().unwrap().to_string();
+        assert!(e.contains("no such model folder"), "{e}");
+        save("m/mesh", &GbaConfig { input: Some(crate::INPUT_LUMA_MESH.into()), ..base.clone() });
+        let p = load_partner(&model, &main).unwrap().expect("the config names one");
+        assert_eq!((p.weight, p.config.luma_mesh()), (0.5, true));
+        // Named from the weights file too; none without `partner`.
+        let shared = GbaConfig { partner_weight: Some(0.25), ..main.clone() };
+        assert_eq!(load_partner(&model.join("model.safetensors"), &shared).unwrap().unwrap().weight, 0.25);
+        assert!(load_partner(&model, &base).unwrap().is_none());
+        for (bad, says) in [
+            (GbaConfig { frames: 3, ..base.clone() }, "2 frames"),
+            (GbaConfig { num_classes: 10, ..base.clone() }, "classes"),
+            (GbaConfig { partner: Some("x".into()), ..base.clone() }, "partner of its own"),
+        ] {
+            save("m/mesh", &bad);
+            let e = load_partner(&model, &main).err().unwrap().to_string();
+            assert!(e.contains(says), "{e}");
+        }
+        for (weight, ok) in [(0.5, true), (0.0, false), (1.0, false), (f32::NAN, false)] {
+            let c = GbaConfig { partner_weight: Some(weight), ..main.clone() };
+            assert_eq!(c.validate().is_ok(), ok, "{weight}");
+        }
+        assert!(GbaConfig { partner: Some(" ".into()), ..base }.validate().is_err());
     }
 
     #[test]

@@ -51,6 +51,23 @@ pub fn softmax_row(logits: &[f32]) -> Vec<f32> {
     e.into_iter().map(|x| x / s).collect()
 }
 
+/// Two networks' readings of the same windows fused: for each row of `k` logits, `(1 - w)`
+/// times `a`'s log-probabilities plus `w` times `b`'s (a weighted geometric mean of the two
+/// distributions), which are the fused reading's logits. Probabilities may stand in for logits
+/// as their logarithms.
+pub fn fuse_rows(a: &[f32], b: &[f32], k: usize, w: f32) -> Vec<f32> {
+    fn log_softmax(row: &[f32]) -> impl Iterator<Item = f32> + '_ {
+        let m = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let log_sum = row.iter().map(|&x| (x - m).exp()).sum::<f32>().ln() + m;
+        row.iter().map(move |&x| x - log_sum)
+    }
+    let mut out = Vec::with_capacity(a.len());
+    for (ra, rb) in a.chunks_exact(k).zip(b.chunks_exact(k)) {
+        out.extend(log_softmax(ra).zip(log_softmax(rb)).map(|(x, y)| (1.0 - w) * x + w * y));
+    }
+    out
+}
+
 /// Index of the largest value (the first of equals; 0 for an empty row).
 pub fn argmax(row: &[f32]) -> usize {
     row.iter().enumerate().fold(0, |b, (i, v)| if *v > row[b] { i } else { b })
@@ -144,6 +161,28 @@ impl Readout {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_fused_reading_weighs_the_two_distributions() {
+        // Shifting a row's logits leaves its distribution, and so the fusion, as it was.
+        let (a, b) = ([2.0f32, 0.0, -1.0], [0.0f32, 3.0, 0.0]);
+        let fused = fuse_rows(&a, &b, 3, 0.25);
+        let shifted = fuse_rows(&a.map(|x| x + 7.0), &b.map(|x| x - 2.0), 3, 0.25);
+        for (x, y) in fused.iter().zip(&shifted) {
+            assert!((x - y).abs() < 1e-5, "{fused:?} vs {shifted:?}");
+        }
+        let (pa, pb, pf) = (softmax_row(&a), softmax_row(&b), softmax_row(&fused));
+        for i in 0..3 {
+            let want = pa[i].powf(0.75) * pb[i].powf(0.25);
+            let norm: f32 = (0..3).map(|j| pa[j].powf(0.75) * pb[j].powf(0.25)).sum();
+            assert!((pf[i] - want / norm).abs() < 1e-5, "{pf:?}");
+        }
+        // a's class wins at a small share of b, b's at a large one; two rows are fused apart.
+        assert_eq!(argmax(&fuse_rows(&a, &b, 3, 0.1)), 0);
+        assert_eq!(argmax(&fuse_rows(&a, &b, 3, 0.9)), 1);
+        let two = fuse_rows(&[a, b].concat(), &[b, a].concat(), 3, 0.25);
+        assert_eq!((argmax(&two[..3]), argmax(&two[3..])), (0, 1));
+    }
 
     #[test]
     fn mirroring_reverses_each_row_and_twice_is_the_identity() {

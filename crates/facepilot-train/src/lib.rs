@@ -24,5 +24,5 @@ pub use clips::{Clip, ClipSet, Sampling};
 pub use error::{Result, TrainError};
 pub use eval::Evaluation;
 pub use metrics::EpochRecord;
-pub use predict::predict_windows;
+pub use predict::{predict_windows, predict_windows_earlier};
 pub use train::{Init, Progress, RunData, RunOutcome, RunState, TimeBudget, TrainOptions, train_run};

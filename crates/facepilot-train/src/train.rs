@@ -373,6 +373,9 @@ pub fn train_run(
                 zoom_view: config.zoom_view,
                 neutral_bias: config.neutral_bias,
                 input: config.input.clone(),
+                soften_luma: config.soften_luma,
+                partner: config.partner.clone(),
+                partner_weight: config.partner_weight,
                 ..cfg.clone()
             };
             if switches != *config {

@@ -117,12 +117,18 @@ fn a_short_training_run_rises_well_above_chance_resumes_where_it_stopped_and_fin
         .unwrap_err()
         .to_string();
     assert!(e.contains("--width") && e.contains("best.safetensors"), "{e}");
-    // A model whose config.json sets the inference switches (as the shipped one does) is still
-    // the network asked for.
+    // A model whose config.json sets the inference switches and names a partner (as the shipped
+    // one does) is still the network asked for.
     let shipped = dir.path().join("shipped");
     std::fs::create_dir_all(&shipped).unwrap();
     std::fs::copy(run.join("best.safetensors"), shipped.join("model.safetensors")).unwrap();
-    let switched = config.clone().with_flip_average(Some(true)).with_zoom_view(Some(1.04)).with_neutral_bias(Some(0.5));
+    let switched = config
+        .clone()
+        .with_flip_average(Some(true))
+        .with_zoom_view(Some(1.04))
+        .with_neutral_bias(Some(0.5))
+        .with_partner(Some("mesh".into()))
+        .with_partner_weight(Some(0.45));
     std::fs::write(shipped.join("config.json"), serde_json::to_string(&switched).unwrap()).unwrap();
     let data = RunData { set: &set, train: &train, val_set: &val, val: &val_idx };
     let again = dir.path().join("again");

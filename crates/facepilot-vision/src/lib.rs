@@ -4,8 +4,8 @@
 //! behind the `camera` feature; [`video`] files through ffmpeg, [`video_writer`] writing them),
 //! [`face`] (detector, tracker, crop; [`face_mesh`], MediaPipe's 468 points; [`mesh_input`], its
 //! lines over the crop's luminance, for a model trained on them), [`stream`] (the windowed
-//! recognizer over cached frame features), [`calibrate`] (thresholds raised from the user's
-//! resting face), [`events`] (thresholds, voting, tap/hold, cool-down, face-lost), [`pipeline`]
+//! recognizer over cached frame features; [`reader`], a model and its partner over it),
+//! [`calibrate`] (thresholds raised from the user's resting face), [`events`] (thresholds, voting, tap/hold, cool-down, face-lost), [`pipeline`]
 //! (one frame through all of it), [`live`] (the real-time loop: pipeline → commands over the
 //! link, acks back, the session's log), [`monitor`] (the live state a window shows),
 //! [`stop_button`] (the emergency stop that does not depend on the face),
@@ -24,6 +24,7 @@ pub mod mcap_topics;
 pub mod mesh_input;
 pub mod monitor;
 pub mod pipeline;
+pub mod reader;
 pub mod recorder;
 pub mod replay;
 pub mod source;

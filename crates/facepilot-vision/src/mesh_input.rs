@@ -69,6 +69,36 @@ impl MeshInput {
     }
 }
 
+/// Converts every frame (`side × side` RGB) in place as the live path converts a crop for a
+/// model with this `soften_luma` ([`MeshInput::convert`]): `eval` reads a data folder so for a
+/// model's luma-and-mesh partner. Runs on `threads` threads, a face mesh each.
+pub fn convert_all(
+    frames: &mut [&mut Vec<u8>],
+    side: usize,
+    soften: Option<usize>,
+    threads: usize,
+) -> Result<(), String> {
+    let per = frames.len().div_ceil(threads.max(1)).max(1);
+    std::thread::scope(|s| {
+        let workers: Vec<_> = frames
+            .chunks_mut(per)
+            .map(|chunk| {
+                s.spawn(move || -> Result<(), String> {
+                    let mut mesh = match soften {
+                        Some(radius) => MeshInput::softened(radius)?,
+                        None => MeshInput::new()?,
+                    };
+                    for frame in chunk.iter_mut() {
+                        **frame = mesh.convert(frame, side);
+                    }
+                    Ok(())
+                })
+            })
+            .collect();
+        workers.into_iter().try_for_each(|w| w.join().unwrap_or_else(|_| Err("a face mesh worker panicked".into())))
+    })
+}
+
 /// The box around both eyes, lids and corners (`[x0, y0, x1, y1]`, crop pixels) that
 /// `soften_luma` can leave sharp: the lids are read from the luminance only (the mesh does not
 /// follow our drawn lids), so softening them would make a blink look like a resting face. It

@@ -1,9 +1,10 @@
 //! One frame through the whole recognizer: face (BlazeFace and the tracked face, or the
-//! synthetic frames' truth), crop (converted by [`crate::mesh_input`] for a model that reads
-//! the face mesh's lines), streaming recognizer, event stage.
+//! synthetic frames' truth), crop, the networks that read it ([`crate::reader`]: the model's,
+//! and its partner's if it has one), event stage.
 
 use std::time::Instant;
 
+use facepilot_model::folder::Partner;
 use facepilot_model::{Gba, GbaConfig};
 use facepilot_protocol::bindings::Profile;
 
@@ -13,9 +14,8 @@ use crate::blazeface::Detection;
 use crate::calibrate::{Adjustment, Calibration};
 use crate::events::{Event, EventEngine};
 use crate::face::{FaceBox, FaceFinder};
-use crate::mesh_input::MeshInput;
+use crate::reader::Reader;
 use crate::source::Frame;
-use crate::stream::StreamingRecognizer;
 
 /// Where the face box comes from.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,8 +47,8 @@ pub struct FrameOutput {
     pub crop: Option<Vec<u8>>,
     /// Time spent on this frame (face, crop, recognizer, events), µs.
     pub processing_us: u64,
-    /// Time the recognizer's worker spent on the frame before (the extra views of
-    /// `flip_average` and `zoom_view`, off this thread), µs; 0 without one.
+    /// Time the recognizer's workers spent on the frame before (the extra views of
+    /// `flip_average` and `zoom_view`, the partner's reading; off this thread), µs; 0 without.
     pub background_us: u64,
     /// Whether the user's calibration is still under way (no gesture fires meanwhile).
     pub calibrating: bool,
@@ -67,9 +67,7 @@ pub struct Pipeline {
     awaiting_detection: bool,
     /// The caller calls [`Pipeline::frame_done`] after each frame (so detection can wait).
     done_after_frames: bool,
-    recognizer: StreamingRecognizer,
-    /// For a model that reads the luma-and-mesh input: the face mesh that converts each crop.
-    mesh_input: Option<MeshInput>,
+    recognizer: Reader,
     events: EventEngine,
     classes: Vec<String>,
     keep_crop: bool,
@@ -87,16 +85,18 @@ impl Pipeline {
             awaiting_detection: false,
             done_after_frames: false,
             events: EventEngine::new(profile, &classes),
-            mesh_input: match (config.luma_mesh(), config.soften_luma) {
-                (false, _) => None,
-                (true, None) => Some(MeshInput::new()?),
-                (true, Some(radius)) => Some(MeshInput::softened(radius)?),
-            },
-            recognizer: StreamingRecognizer::new(config, net),
+            recognizer: Reader::new(config, net)?,
             classes,
             keep_crop: false,
             calibration: None,
         })
+    }
+
+    /// Reads each crop with the partner that the model's config names too, the two readings
+    /// fused (`facepilot_model::folder::load_partner` loads it; `None`: the model alone).
+    pub fn with_partner(mut self, partner: Option<&Partner>) -> Result<Self, String> {
+        self.recognizer = self.recognizer.with_partner(partner)?;
+        Ok(self)
     }
 
     /// Starts with `seconds` of calibration on the user's resting face (see [`crate::calibrate`]):
@@ -181,10 +181,7 @@ impl Pipeline {
             Some(square) => {
                 let size = self.recognizer.config().image_size;
                 let crop = crop_resize(&f.rgb, f.width, f.height, square, size);
-                probabilities = match &mut self.mesh_input {
-                    Some(m) => self.recognizer.push(&m.convert(&crop, size)),
-                    None => self.recognizer.push(&crop),
-                };
+                probabilities = self.recognizer.push(&crop);
                 match (&probabilities, self.calibration.as_mut()) {
                     (Some(p), Some(c)) => {
                         if c.observe(p, t) {

@@ -54,6 +54,11 @@ fn model_with_input(dir: &Path, input: &str) -> PathBuf {
         std::fs::copy(common::model_dir().join(f), model.join(f)).unwrap();
     }
     set_config(&model, "input", input.into());
+    // The shipped network alone: its partner is not copied.
+    let path = model.join("config.json");
+    let mut config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    config.as_object_mut().unwrap().retain(|k, _| !k.starts_with("partner"));
+    std::fs::write(&path, config.to_string()).unwrap();
     model
 }
 

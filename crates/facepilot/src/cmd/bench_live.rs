@@ -56,11 +56,14 @@ pub struct TrainBench {
 pub fn pipeline(b: PipelineBench, common: &Common) -> Result<()> {
     facepilot_model::infer::set_threads(1);
     let (config, net) = facepilot_model::folder::load(&b.model)?;
+    let partner = facepilot_model::folder::load_partner(&b.model, &config)?;
     let profile = Profile::default();
     let script = Script::random(b.frames as f32 / 30.0, 3);
     let mut rows = Vec::new();
     for (name, mode) in [("true face box", FaceMode::Truth), ("face front end (BlazeFace)", FaceMode::Detector)] {
-        let mut p = Pipeline::new(config.clone(), &net, &profile, mode).map_err(anyhow::Error::msg)?;
+        let mut p = Pipeline::new(config.clone(), &net, &profile, mode)
+            .and_then(|p| p.with_partner(partner.as_ref()))
+            .map_err(anyhow::Error::msg)?;
         let mut src = SyntheticSource::new(90_010, 5, &script, b.frames as f32 / 30.0, 160, Pace::Fast);
         let (mut render, mut proc, mut background_us) = (Vec::new(), Vec::new(), 0u64);
         let t0 = Instant::now();

@@ -298,6 +298,7 @@ fn open_link(a: &ControlArgs) -> Result<Box<dyn CommandLink>> {
 fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) -> Result<()> {
     facepilot_model::infer::set_threads(1);
     let (config, net) = facepilot_model::folder::load(&a.model)?;
+    let partner = facepilot_model::folder::load_partner(&a.model, &config)?;
     let profile = super::profile_for(a.profile.as_deref(), &a.model)?;
     let script = match &a.script {
         Some(p) => {
@@ -317,7 +318,10 @@ fn run_source(a: &ControlArgs, spec: &str, gui: Option<super::window::Ready>) ->
     };
     let mut source = facepilot_vision::source::open(spec, &opts).with_context(|| format!("opening {spec}"))?;
     let mode = if a.true_face { FaceMode::Truth } else { FaceMode::Detector };
-    let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
+    let mut pipeline = Pipeline::new(config, &net, &profile, mode)
+        .and_then(|p| p.with_partner(partner.as_ref()))
+        .map_err(anyhow::Error::msg)?
+        .calibrate(a.calibrate);
     eprintln!("{} → {} (model {})", source.describe(), a.target(), a.model.display());
     if a.calibrate > 0.0 {
         eprintln!("calibrating for {} s: keep a neutral face", a.calibrate);

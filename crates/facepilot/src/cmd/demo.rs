@@ -188,13 +188,17 @@ fn drive(
     // One core for the recognizer, the other for the actor's renderer, the link and the sim.
     facepilot_model::infer::set_threads(1);
     let (config, net) = facepilot_model::folder::load(&a.model)?;
+    let partner = facepilot_model::folder::load_partner(&a.model, &config)?;
     let profile = super::profile_for(a.profile.as_deref(), &a.model)?;
     let mode = match a.face {
         FaceArg::Detector => FaceMode::Detector,
         FaceArg::Truth => FaceMode::Truth,
     };
     let calibration_s = facepilot_vision::calibrate::lead_s(a.calibrate, config.window_span());
-    let mut pipeline = Pipeline::new(config, &net, &profile, mode).map_err(anyhow::Error::msg)?.calibrate(a.calibrate);
+    let mut pipeline = Pipeline::new(config, &net, &profile, mode)
+        .and_then(|p| p.with_partner(partner.as_ref()))
+        .map_err(anyhow::Error::msg)?
+        .calibrate(a.calibrate);
     let (script, pilot): (Script, Option<Box<dyn Steer>>) = match &a.script {
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;

@@ -9,9 +9,10 @@ use clap::Args;
 use facepilot_model::GbaConfig;
 use facepilot_model::config::{check_neutral_bias, check_zoom_view};
 use facepilot_model::engine::FastGba;
+use facepilot_model::folder::Partner;
 use facepilot_train::metrics::read_metrics;
-use facepilot_train::predict_windows;
 use facepilot_train::{ClipSet, Evaluation, Sampling, plot};
+use facepilot_train::{predict_windows, predict_windows_earlier};
 
 use super::Common;
 
@@ -72,6 +73,22 @@ fn scores_csv(set: &ClipSet, logits: &[f32]) -> String {
     out
 }
 
+/// A partner's logits of every clip in `idx`, its input made from the clips' RGB as the live path
+/// makes it (the face mesh's lines, for a luma-and-mesh partner), read with its own views, of
+/// the windows ending a frame earlier.
+fn partner_logits(partner: &Partner, set: &ClipSet, idx: &[usize], batch: usize, threads: usize) -> Result<Vec<f32>> {
+    let c = &partner.config;
+    let mut own = set.clone();
+    if c.luma_mesh() {
+        let mut frames: Vec<&mut Vec<u8>> = own.clips.iter_mut().flat_map(|clip| clip.frames.iter_mut()).collect();
+        facepilot_vision::mesh_input::convert_all(&mut frames, set.size, c.soften_luma, threads)
+            .map_err(anyhow::Error::msg)?;
+    }
+    let sampling = Sampling { frames: c.frames, stride: c.frame_stride };
+    // A frame behind, as the stream reads the partner.
+    Ok(predict_windows_earlier(&FastGba::new(&partner.net), &own, sampling, idx, batch, &c.readout(), 1))
+}
+
 /// Runs `facepilot eval`.
 pub fn run(a: EvalArgs) -> Result<()> {
     a.common.apply();
@@ -103,7 +120,19 @@ pub fn run(a: EvalArgs) -> Result<()> {
         ..config.clone()
     }
     .readout();
-    let logits = predict_windows(&fast, &set, sampling, &idx, a.batch, &readout);
+    let mut logits = predict_windows(&fast, &set, sampling, &idx, a.batch, &readout);
+    // A partner reads the same clips as the live path gives it each crop, the readings fused.
+    if let Some(partner) = facepilot_model::folder::load_partner(&a.model, &config)? {
+        if !quiet {
+            eprintln!(
+                "fused with its partner {} (its share {}): converting the clips for it",
+                config.partner.as_deref().unwrap_or_default(),
+                partner.weight
+            );
+        }
+        let theirs = partner_logits(&partner, &set, &idx, a.batch, a.common.threads)?;
+        logits = facepilot_model::infer::fuse_rows(&logits, &theirs, classes.len(), partner.weight);
+    }
     let seconds = t0.elapsed().as_secs_f64();
     let e = Evaluation::compute(&set, &idx, &logits);
     if let Some(path) = &a.scores {

@@ -56,6 +56,7 @@ pub struct EvalVideoArgs {
 fn evaluate(a: &EvalVideoArgs) -> Result<(RecordingScore, Option<String>)> {
     facepilot_model::infer::set_threads(1);
     let (config, net) = facepilot_model::folder::load(&a.model)?;
+    let partner = facepilot_model::folder::load_partner(&a.model, &config)?;
     let profile = super::profile_for(a.profile.as_deref(), &a.model)?;
     let classes = config.classes();
     let size = config.image_size as u32;
@@ -68,6 +69,7 @@ fn evaluate(a: &EvalVideoArgs) -> Result<(RecordingScore, Option<String>)> {
     let opts = SourceOptions { pace: Pace::Fast, seconds: labels.end_s() as f32, ..SourceOptions::default() };
     let mut source = facepilot_vision::source::open(&spec, &opts).with_context(|| format!("opening {spec}"))?;
     let mut pipeline = Pipeline::new(config, &net, &profile, FaceMode::Detector)
+        .and_then(|p| p.with_partner(partner.as_ref()))
         .map_err(anyhow::Error::msg)?
         .calibrate(a.calibrate)
         .keep_crops(a.crops.is_some() || a.mesh.is_some());

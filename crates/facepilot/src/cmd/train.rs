@@ -229,6 +229,8 @@ fn config_beside(weights: &Path) -> Result<Option<GbaConfig>> {
 /// `OUT/init_luma_mesh/` as the run's starting point.
 fn luma_mesh_start(weights: &Path, mut config: GbaConfig, out: &Path) -> Result<PathBuf> {
     config.input = Some(facepilot_model::INPUT_LUMA_MESH.to_string());
+    // The RGB model's partner is not this network's.
+    (config.partner, config.partner_weight) = (None, None);
     let mut file = facepilot_model::weights::TensorFile::read(weights)?;
     facepilot_model::luma_stem::rgb_to_luma_mesh(&mut file)
         .map_err(|e| anyhow::anyhow!("--init-model {}: {e}", weights.display()))?;

@@ -79,6 +79,21 @@ pub fn load_partner(model: &Path, config: &GbaConfig) -> Result<Option<Partner>>
     Ok(Some(Partner { config: partner, net, weight: config.partner_share() }))
 }
 
+/// Copies the partner that `config` (the config of the model at `model`) names, if any, into
+/// the model folder `out` under the same name, so that a model written there from this one
+/// (its network changed, the partner as it was) finds it.
+pub fn copy_partner(model: &Path, config: &GbaConfig, out: &Path) -> Result<()> {
+    let Some(name) = &config.partner else { return Ok(()) };
+    let home = if model.is_file() { model.parent().unwrap_or(Path::new(".")) } else { model };
+    let (from, to) = (home.join(name), out.join(name));
+    let weights = weights_of(&from)?;
+    std::fs::create_dir_all(&to).map_err(|source| ModelError::Io { path: to.clone(), source })?;
+    for (src, dst) in [(weights, to.join("model.safetensors")), (from.join("config.json"), to.join("config.json"))] {
+        std::fs::copy(&src, &dst).map_err(|source| ModelError::Io { path: src.clone(), source })?;
+    }
+    Ok(())
+}
+
 /// Writes `model`'s network with the classes `extra` added after its own to `weights` (and its
 /// `config.json` beside it), and returns that config. Each new class's classifier row and bias
 /// are `rows[i]` when given (e.g. imprinted from the class's examples); otherwise a copy of
@@ -172,6 +187,12 @@ mod tests {
         save("m/mesh", &GbaConfig { input: Some(crate::INPUT_LUMA_MESH.into()), ..base.clone() });
         let p = load_partner(&model, &main).unwrap().expect("the config names one");
         assert_eq!((p.weight, p.config.luma_mesh()), (0.5, true));
+        // Copied beside a model written from this one, it is found there.
+        let copy = dir.path().join("copy");
+        copy_partner(&model, &main, &copy).unwrap();
+        assert!(load_partner(&copy, &main).unwrap().unwrap().config.luma_mesh());
+        copy_partner(&model, &base, &dir.path().join("none")).unwrap();
+        assert!(!dir.path().join("none").exists(), "nothing to copy without a partner");
         // Named from the weights file too; none without `partner`.
         let shared = GbaConfig { partner_weight: Some(0.25), ..main.clone() };
         assert_eq!(load_partner(&model.join("model.safetensors"), &shared).unwrap().unwrap().weight, 0.25);

@@ -57,7 +57,7 @@ fn missing_inputs_and_faceless_pictures_are_clear_errors() {
 
 /// The group photograph's five faces are each measured (the whole picture's view finds one,
 /// its halves the rest); the model written differs from the shipped one in its BatchNorm
-/// statistics only, and loads.
+/// statistics only, and loads with its partner.
 #[test]
 #[ignore = "needs ../shared"]
 fn shared_adapt_measures_every_face_of_the_group_photograph() {
@@ -81,7 +81,9 @@ fn shared_adapt_measures_every_face_of_the_group_photograph() {
     let record: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("adapt.json")).unwrap()).unwrap();
     assert_eq!(record["real"][0][1], 5, "{record}");
-    facepilot_model::folder::load(&out).expect("the adapted model loads");
+    let (config, _) = facepilot_model::folder::load(&out).expect("the adapted model loads");
+    let partner = facepilot_model::folder::load_partner(&out, &config).expect("its partner goes along");
+    assert!(partner.is_some(), "the shipped model's partner is named and copied");
     let shipped = TensorFile::read(&common::model_dir().join("model.safetensors")).unwrap();
     let adapted = TensorFile::read(&out.join("model.safetensors")).unwrap();
     let mut moved = 0;

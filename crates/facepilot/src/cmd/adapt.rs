@@ -217,6 +217,8 @@ pub fn run(a: AdaptArgs) -> Result<()> {
     })?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     adapted.save(&config, &a.out.join("model.safetensors"))?;
+    // The partner (if any) reads the mesh's lines, not these statistics: it goes along as it was.
+    facepilot_model::folder::copy_partner(&a.model, &config, &a.out)?;
     let profile = a.model.join("profile.toml");
     if profile.is_file() {
         std::fs::copy(&profile, a.out.join("profile.toml"))

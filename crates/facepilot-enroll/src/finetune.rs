@@ -186,7 +186,7 @@ pub fn enroll_model(
     let (base_config, base_net) = facepilot_model::folder::load(base)?;
     // The personal model reads its user's own face alone: a partner (what guards an unseen
     // real face, GbaConfig::partner) was not tuned with it and stays behind.
-    let base_config = GbaConfig { partner: None, partner_weight: None, ..base_config };
+    let base_config = base_config.without_partner();
     if size != base_config.image_size {
         return Err(EnrollError::Session(format!("crops are {size}² but the model takes {}²", base_config.image_size)));
     }

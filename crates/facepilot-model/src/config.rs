@@ -98,6 +98,12 @@ impl GbaConfig {
         self.partner_weight.unwrap_or(0.5)
     }
 
+    /// The same config naming no partner: for a network written from this one that does not
+    /// take the partner along.
+    pub fn without_partner(self) -> Self {
+        Self { partner: None, partner_weight: None, ..self }
+    }
+
     /// Whether inference averages each window with its mirror image (`flip_average`).
     pub fn flips(&self) -> bool {
         self.flip_average.unwrap_or(false)

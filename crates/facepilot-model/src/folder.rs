@@ -50,8 +50,7 @@ pub struct Partner {
 /// `None` when it names none.
 pub fn load_partner(model: &Path, config: &GbaConfig) -> Result<Option<Partner>> {
     let Some(name) = &config.partner else { return Ok(None) };
-    let home = if model.is_file() { model.parent().unwrap_or(Path::new(".")) } else { model };
-    let dir = home.join(name);
+    let dir = beside(model, name);
     let (partner, net) = load(&dir)?;
     let bad = |message: String| ModelError::Folder { path: dir.clone(), message };
     if partner.partner.is_some() {
@@ -84,14 +83,19 @@ pub fn load_partner(model: &Path, config: &GbaConfig) -> Result<Option<Partner>>
 /// (its network changed, the partner as it was) finds it.
 pub fn copy_partner(model: &Path, config: &GbaConfig, out: &Path) -> Result<()> {
     let Some(name) = &config.partner else { return Ok(()) };
-    let home = if model.is_file() { model.parent().unwrap_or(Path::new(".")) } else { model };
-    let (from, to) = (home.join(name), out.join(name));
+    let (from, to) = (beside(model, name), out.join(name));
     let weights = weights_of(&from)?;
     std::fs::create_dir_all(&to).map_err(|source| ModelError::Io { path: to.clone(), source })?;
     for (src, dst) in [(weights, to.join("model.safetensors")), (from.join("config.json"), to.join("config.json"))] {
         std::fs::copy(&src, &dst).map_err(|source| ModelError::Io { path: src.clone(), source })?;
     }
     Ok(())
+}
+
+/// The folder `name` in the model folder `model` (beside the weights file, when it is one).
+fn beside(model: &Path, name: &str) -> PathBuf {
+    let home = if model.is_file() { model.parent().unwrap_or(Path::new(".")) } else { model };
+    home.join(name)
 }
 
 /// Writes `model`'s network with the classes `extra` added after its own to `weights` (and its
@@ -142,8 +146,7 @@ pub fn with_new_classes(
     grow(&mut file, "fc.bias", &|i, old| vec![rows.map_or(old[0] - 1.5, |r| r[i].1)])?;
     names.extend(extra.iter().cloned());
     // A partner reads the old classes only: the widened network goes alone.
-    let widened =
-        GbaConfig { num_classes: names.len(), class_names: names, partner: None, partner_weight: None, ..config };
+    let widened = GbaConfig { num_classes: names.len(), class_names: names, ..config.without_partner() };
     file.write(weights)?;
     let cfg = weights.with_file_name("config.json");
     widened.save(&cfg).map_err(|source| ModelError::Io { path: cfg, source })?;

@@ -7,7 +7,6 @@ use facepilot_model::infer::{Readout, cpu, values};
 use rayon::prelude::*;
 
 use crate::clips::{ClipSet, Sampling};
-use crate::step::{Variation, fill_batch};
 
 /// Logits of the evaluation windows of `idx`, with the fast inference path, read as the config's
 /// [`GbaConfig::readout`] says: each window's logits averaged with those of its views (mirrored,
@@ -47,10 +46,8 @@ pub fn predict_windows_earlier(
     };
     let mut out = Vec::new();
     for chunk in idx.chunks(batch.max(1)) {
-        let (mut x, _) = fill_batch(set, sampling, chunk, Variation::default(), 0, false);
-        if earlier > 0 {
-            window(&mut x, chunk, earlier);
-        }
+        let mut x = vec![0f32; chunk.len() * per];
+        window(&mut x, chunk, earlier);
         let mut logits =
             values(net.forward(Tensor::from_data(TensorData::new(x.clone(), shape(chunk.len())), &device)));
         for view in &readout.views {

@@ -29,9 +29,10 @@ impl Network {
         Ok(Self { recognizer: StreamingRecognizer::new(config, net), mesh_input })
     }
 
-    fn push(&mut self, crop: &[u8], size: usize) -> Option<Vec<f32>> {
+    /// Takes a crop of the network's size.
+    fn push(&mut self, crop: &[u8]) -> Option<Vec<f32>> {
         match &mut self.mesh_input {
-            Some(m) => self.recognizer.push(&m.convert(crop, size)),
+            Some(m) => self.recognizer.push(&m.convert(crop, self.recognizer.config().image_size)),
             None => self.recognizer.push(crop),
         }
     }
@@ -64,7 +65,7 @@ struct PartnerWorker {
 }
 
 impl PartnerWorker {
-    fn start(partner: &Partner, size: usize) -> Result<Self, String> {
+    fn start(partner: &Partner) -> Result<Self, String> {
         let mut network = Network::new(partner.config.clone(), &partner.net)?;
         let (jobs, inbox) = channel::<Job>();
         let (outbox, done) = channel();
@@ -74,7 +75,7 @@ impl PartnerWorker {
                 for job in inbox {
                     let t0 = std::time::Instant::now();
                     let reading = match job {
-                        Job::Crop(crop) => network.push(&crop, size),
+                        Job::Crop(crop) => network.push(&crop),
                         Job::Reset => {
                             network.recognizer.reset();
                             continue;
@@ -129,8 +130,7 @@ impl Reader {
 
     /// With the partner the model's config names (`facepilot_model::folder::load_partner`).
     pub fn with_partner(mut self, partner: Option<&Partner>) -> Result<Self, String> {
-        let size = self.config().image_size;
-        self.partner = partner.map(|p| PartnerWorker::start(p, size)).transpose()?;
+        self.partner = partner.map(PartnerWorker::start).transpose()?;
         Ok(self)
     }
 
@@ -143,11 +143,10 @@ impl Reader {
     /// window ending on it, fused with the partner's of the window ending a frame earlier, once
     /// both are in.
     pub fn push(&mut self, crop: &[u8]) -> Option<Vec<f32>> {
-        let size = self.config().image_size;
-        let Some(partner) = &mut self.partner else { return self.main.push(crop, size) };
+        let Some(partner) = &mut self.partner else { return self.main.push(crop) };
         // A caller that did not flush the last frame: hand it over now, to run beside this one.
         partner.flush();
-        let main = self.main.push(crop, size);
+        let main = self.main.push(crop);
         let other = partner.take();
         partner.staged = Some(crop.to_vec());
         let (p, q) = (main?, other?);

@@ -55,18 +55,22 @@ fn model_with_input(dir: &Path, input: &str) -> PathBuf {
     }
     set_config(&model, "input", input.into());
     // The shipped network alone: its partner is not copied.
-    let path = model.join("config.json");
-    let mut config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    config.as_object_mut().unwrap().retain(|k, _| !k.starts_with("partner"));
-    std::fs::write(&path, config.to_string()).unwrap();
+    edit_config(&model, |c| c.retain(|k, _| !k.starts_with("partner")));
     model
 }
 
 /// Sets one key of a model folder's config.
 fn set_config(model: &Path, key: &str, value: serde_json::Value) {
+    edit_config(model, |c| {
+        c.insert(key.to_string(), value);
+    });
+}
+
+/// Rewrites a model folder's config as `edit` changes it.
+fn edit_config(model: &Path, edit: impl FnOnce(&mut serde_json::Map<String, serde_json::Value>)) {
     let path = model.join("config.json");
     let mut config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    config[key] = value;
+    edit(config.as_object_mut().unwrap());
     std::fs::write(&path, config.to_string()).unwrap();
 }
 

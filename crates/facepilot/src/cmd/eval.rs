@@ -78,15 +78,21 @@ fn scores_csv(set: &ClipSet, logits: &[f32]) -> String {
 /// the windows ending a frame earlier.
 fn partner_logits(partner: &Partner, set: &ClipSet, idx: &[usize], batch: usize, threads: usize) -> Result<Vec<f32>> {
     let c = &partner.config;
-    let mut own = set.clone();
-    if c.luma_mesh() {
+    // A copy of the clips only for a partner that reads them converted.
+    let converted;
+    let set = if c.luma_mesh() {
+        let mut own = set.clone();
         let mut frames: Vec<&mut Vec<u8>> = own.clips.iter_mut().flat_map(|clip| clip.frames.iter_mut()).collect();
         facepilot_vision::mesh_input::convert_all(&mut frames, set.size, c.soften_luma, threads)
             .map_err(anyhow::Error::msg)?;
-    }
+        converted = own;
+        &converted
+    } else {
+        set
+    };
     let sampling = Sampling { frames: c.frames, stride: c.frame_stride };
     // A frame behind, as the stream reads the partner.
-    Ok(predict_windows_earlier(&FastGba::new(&partner.net), &own, sampling, idx, batch, &c.readout(), 1))
+    Ok(predict_windows_earlier(&FastGba::new(&partner.net), set, sampling, idx, batch, &c.readout(), 1))
 }
 
 /// Runs `facepilot eval`.

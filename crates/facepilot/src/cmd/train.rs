@@ -227,10 +227,10 @@ fn config_beside(weights: &Path) -> Result<Option<GbaConfig>> {
 /// An RGB model's weights with the first convolution converted for the luma-and-mesh input
 /// (`facepilot_model::luma_stem`), written with its `config` (`input` set) into
 /// `OUT/init_luma_mesh/` as the run's starting point.
-fn luma_mesh_start(weights: &Path, mut config: GbaConfig, out: &Path) -> Result<PathBuf> {
-    config.input = Some(facepilot_model::INPUT_LUMA_MESH.to_string());
+fn luma_mesh_start(weights: &Path, config: GbaConfig, out: &Path) -> Result<PathBuf> {
     // The RGB model's partner is not this network's.
-    (config.partner, config.partner_weight) = (None, None);
+    let mut config = config.without_partner();
+    config.input = Some(facepilot_model::INPUT_LUMA_MESH.to_string());
     let mut file = facepilot_model::weights::TensorFile::read(weights)?;
     facepilot_model::luma_stem::rgb_to_luma_mesh(&mut file)
         .map_err(|e| anyhow::anyhow!("--init-model {}: {e}", weights.display()))?;

@@ -1,6 +1,7 @@
 //! Training augmentation: a random `Augment` per clip (photometric jitter, small
 //! scale/shift/rotation, a flip half the time), applied by `facepilot-gestures`' warp; blobs of
-//! colour behind the face (`backdrop`); a camera's colours, filter and noise (`camera_look`).
+//! colour behind the face (`backdrop`); a camera's colours, filter and noise (`camera_look`); a
+//! face of other proportions (`reshape`).
 
 use facepilot_gestures::Augment;
 
@@ -161,6 +162,44 @@ pub fn camera_look(rng: &mut Rng, frames: &mut [f32], size: usize) {
     }
 }
 
+/// Gives a window of `frames` (`T × 3 × size × size`, normalised) a face of other proportions,
+/// the same in every frame: the width and the height stretched apart (0.88–1.12 each) about
+/// the crop's centre, and the lower face moved up or down against the upper (up to 4 % of the
+/// side, growing from nothing at the eyes' line to its full move at the chin). Our drawn faces
+/// keep one layout of eyes, mouth and chin within narrow ranges, and a network trained on them
+/// alone reads a real face's gesture by where its parts sit as well as by their shapes: a real
+/// broad smile, read as rest, reads as a smile with its mouth 2 px lower or its face 5 %
+/// narrower, and as a frown with its mouth 2 px higher.
+pub fn reshape(rng: &mut Rng, frames: &mut [f32], size: usize) {
+    let plane = size * size;
+    if size == 0 || frames.len() < plane {
+        return;
+    }
+    let (sx, sy) = (rng.range(0.88, 1.12), rng.range(0.88, 1.12));
+    let drop = rng.range(-0.04, 0.04) * size as f32;
+    let c = (size as f32 - 1.0) / 2.0;
+    // The eyes' line sits about 0.12 of the side above the crop's centre (face::CENTRE_BELOW_EYES
+    // and the framing of gen's frames), the chin about 0.4 below it.
+    let (eyes, chin) = (c - 0.12 * size as f32, c + 0.4 * size as f32);
+    let source: Vec<(usize, usize)> = (0..size)
+        .flat_map(|y| (0..size).map(move |x| (x, y)))
+        .map(|(x, y)| {
+            let v = y as f32;
+            let lower = ((v - eyes) / (chin - eyes)).clamp(0.0, 1.0);
+            let (u, v) = ((x as f32 - c) / sx + c, (v - drop * lower - c) / sy + c);
+            let at = |t: f32| t.round().clamp(0.0, c * 2.0) as usize;
+            (at(u), at(v))
+        })
+        .collect();
+    let mut src = vec![0f32; plane];
+    for p in frames.chunks_exact_mut(plane) {
+        src.copy_from_slice(p);
+        for (v, &(x, y)) in p.iter_mut().zip(&source) {
+            *v = src[y * size + x];
+        }
+    }
+}
+
 /// `out` = `p` (one `size × size` plane) blurred by the 3 × 3 binomial kernel, edges clamped.
 fn blur3(p: &[f32], out: &mut [f32], size: usize) {
     let at = |x: isize, y: isize| {
@@ -183,6 +222,32 @@ fn blur3(p: &[f32], out: &mut [f32], size: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_reshape_moves_the_face_the_same_in_every_frame_and_every_channel() {
+        let (size, t) = (40, 2);
+        let plane = size * size;
+        // Each pixel holds its own position, so where it came from can be read back.
+        let base: Vec<f32> = (0..t * 3 * plane).map(|i| (i % plane) as f32).collect();
+        let mut moved_rows = 0;
+        for seed in 0..16 {
+            let mut frames = base.clone();
+            reshape(&mut Rng::new(seed), &mut frames, size);
+            let first = &frames[..plane];
+            for p in frames.chunks_exact(plane) {
+                assert_eq!(p, first, "seed {seed}: a frame or channel moved differently");
+            }
+            // The crop's centre stays near where it was: a stretch about it, a drop of 4 % at most.
+            let centre = first[20 * size + 20] as usize;
+            let (cx, cy) = (centre % size, centre / size);
+            assert!(cx.abs_diff(20) <= 1 && cy.abs_diff(20) <= 3, "seed {seed}: the centre came from {cx},{cy}");
+            moved_rows += usize::from(first != &base[..plane]);
+        }
+        assert!(moved_rows >= 15, "only {moved_rows} of 16 windows reshaped");
+        let mut tiny = vec![1.0; 3];
+        reshape(&mut Rng::new(1), &mut tiny, 0);
+        assert_eq!(tiny, vec![1.0; 3]);
+    }
 
     #[test]
     fn a_backdrop_paints_around_the_face_the_same_in_every_frame() {

@@ -290,6 +290,7 @@ pub fn enroll_model(
         average_tail: opts.average_tail,
         backdrop: opts.backdrop,
         camera_look: 0.0,
+        reshape: 0.0,
         time_budget: (opts.time_budget_s > 0.0)
             .then_some(TimeBudget { seconds: opts.time_budget_s, spare_epochs: SPARE_EPOCHS }),
     };

@@ -23,6 +23,8 @@ pub struct Variation {
     pub backdrop: f32,
     /// [`TrainOptions::camera_look`](crate::TrainOptions::camera_look).
     pub camera_look: f32,
+    /// [`TrainOptions::reshape`](crate::TrainOptions::reshape).
+    pub reshape: f32,
 }
 
 /// Writes the normalised, augmented windows of `idx` and their labels.
@@ -34,7 +36,7 @@ pub fn fill_batch(
     rng_seed: u64,
     train: bool,
 ) -> (Vec<f32>, Vec<i64>) {
-    let Variation { augment, idle_windows, backdrop, camera_look } = variation;
+    let Variation { augment, idle_windows, backdrop, camera_look, reshape } = variation;
     let s = set.size;
     let neutral = set.classes.iter().position(|c| c == "neutral");
     let per = sampling.frames * 3 * s * s;
@@ -65,6 +67,9 @@ pub fn fill_batch(
             }
             if train && camera_look > 0.0 && rng.chance(camera_look) {
                 augment::camera_look(&mut rng, dst, s);
+            }
+            if train && reshape > 0.0 && rng.chance(reshape) {
+                augment::reshape(&mut rng, dst, s);
             }
             label as i64
         })

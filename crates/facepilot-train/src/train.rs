@@ -69,6 +69,10 @@ pub struct TrainOptions {
     /// (`augment::camera_look`): our faces are all drawn through one ideal camera.
     #[serde(default)] // runs saved before the option existed had none
     pub camera_look: f32,
+    /// Share of training windows given a face of other proportions (`augment::reshape`): our
+    /// drawn faces keep one layout of eyes, mouth and chin, real ones do not.
+    #[serde(default)] // runs saved before the option existed had none
+    pub reshape: f32,
     /// A limit on this invocation's time, `None` for none: enrollment promises its user a
     /// model within minutes on whatever machine they have.
     #[serde(default)] // runs saved before the option existed had none
@@ -119,6 +123,7 @@ impl Default for TrainOptions {
             average_tail: false,
             backdrop: 0.0,
             camera_look: 0.0,
+            reshape: 0.0,
             time_budget: None,
         }
     }
@@ -460,6 +465,7 @@ pub fn train_run(
                     idle_windows: opts.idle_windows,
                     backdrop: opts.backdrop,
                     camera_look: opts.camera_look,
+                    reshape: opts.reshape,
                 },
                 opts.seed ^ ((epoch as u64) << 32 | step as u64),
                 true,

@@ -108,7 +108,8 @@ fn the_shipped_model_keeps_its_accuracy_on_unseen_subjects() {
 /// with a little of it, within the 1 point the real-face issue allows (≥ 98.58 %): on this set,
 /// drawn so, 98.97 %, lowest recall 94.7 % (lip_bite, read as rest), 1.33 % (4 of 300). Fused
 /// with its partner (step 6, the face mesh's lines), a frame behind as the stream reads it:
-/// 98.73 %, lowest recall 91.7 % (lip_bite, read as rest), 1.00 %. This guards the issue's
+/// 98.73 %, lowest recall 91.7 % (lip_bite, read as rest), 1.00 %; with the partner trained on
+/// faces of other proportions (step 7) 98.67 %, 92.7 % (lip_bite), 1.00 %. This guards the issue's
 /// accuracy floor, and the recall and resting-face levels of today with a little slack.
 #[test]
 #[ignore]

@@ -118,6 +118,11 @@ pub struct TrainArgs {
     /// through one ideal camera; real ones come through many). 0 = none.
     #[arg(long, default_value_t = 0.0, value_parser = super::share)]
     camera_look: f32,
+    /// Share of training windows given a face of other proportions: the width and height
+    /// stretched apart and the lower face moved against the upper, the same in every frame
+    /// (our drawn faces keep one layout of eyes, mouth and chin; real ones do not). 0 = none.
+    #[arg(long, default_value_t = 0.0, value_parser = super::share)]
+    reshape: f32,
     /// What the data's frames hold: the camera's RGB, or (`luma-mesh`) a face mesh's lines over
     /// the luminance, as `facepilot mesh-input` writes them; recorded in config.json, so the live
     /// path converts its crops the same way. With --init-model an RGB model's first
@@ -290,6 +295,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         average_tail: false,
         backdrop: 0.0,
         camera_look: a.camera_look,
+        reshape: a.reshape,
         time_budget: None,
     };
     let kind = match a.split {

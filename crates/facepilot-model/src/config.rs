@@ -64,6 +64,12 @@ pub struct GbaConfig {
     pub partner: Option<String>,
     /// The partner's share of the fused log-probabilities, in (0, 1). Absent: 0.5.
     pub partner_weight: Option<f32>,
+    /// What the fused log-probabilities are multiplied by before the softmax, above 0: 1 is the
+    /// two readings' weighted geometric mean, 2 their product, which two networks that err
+    /// apart earn where they agree. Fitted as the gain with the lowest log loss of the fused
+    /// reading on drawn validation clips (`facepilot eval`); a gain changes no reading's top
+    /// class, only how sure it is against the thresholds. Absent: 1.
+    pub partner_gain: Option<f32>,
 }
 
 /// The `input` of a model that reads the crop's luminance and a face mesh's lips, brows and outline.
@@ -98,10 +104,15 @@ impl GbaConfig {
         self.partner_weight.unwrap_or(0.5)
     }
 
+    /// The fused reading's gain (`partner_gain`, else 1).
+    pub fn partner_gain(&self) -> f32 {
+        self.partner_gain.unwrap_or(1.0)
+    }
+
     /// The same config naming no partner: for a network written from this one that does not
     /// take the partner along.
     pub fn without_partner(self) -> Self {
-        Self { partner: None, partner_weight: None, ..self }
+        Self { partner: None, partner_weight: None, partner_gain: None, ..self }
     }
 
     /// Whether inference averages each window with its mirror image (`flip_average`).
@@ -186,6 +197,9 @@ impl GbaConfig {
         }
         if self.partner_weight.is_some_and(|w| !(w > 0.0 && w < 1.0)) {
             return Err(format!("partner_weight {:?} must be in (0, 1)", self.partner_weight));
+        }
+        if self.partner_gain.is_some_and(|g| !(g > 0.0 && g.is_finite())) {
+            return Err(format!("partner_gain {:?} must be a positive number", self.partner_gain));
         }
         if self.image_size < 32 {
             return Err(format!("image_size {} must be at least 32 (GhostNet's stride)", self.image_size));

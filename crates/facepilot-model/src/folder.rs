@@ -43,6 +43,8 @@ pub struct Partner {
     pub net: Gba,
     /// Its share of the fused log-probabilities ([`GbaConfig::partner_share`]).
     pub weight: f32,
+    /// The fused reading's gain ([`GbaConfig::partner_gain`]).
+    pub gain: f32,
 }
 
 /// Loads the partner that `config`, the config of the model at `model`, names (a folder beside
@@ -75,7 +77,7 @@ pub fn load_partner(model: &Path, config: &GbaConfig) -> Result<Option<Partner>>
             config.frame_stride
         )));
     }
-    Ok(Some(Partner { config: partner, net, weight: config.partner_share() }))
+    Ok(Some(Partner { config: partner, net, weight: config.partner_share(), gain: config.partner_gain() }))
 }
 
 /// Copies the partner that `config` (the config of the model at `model`) names, if any, into
@@ -189,7 +191,7 @@ mod tests {
         assert!(e.contains("no such model folder"), "{e}");
         save("m/mesh", &GbaConfig { input: Some(crate::INPUT_LUMA_MESH.into()), ..base.clone() });
         let p = load_partner(&model, &main).unwrap().expect("the config names one");
-        assert_eq!((p.weight, p.config.luma_mesh()), (0.5, true));
+        assert_eq!((p.weight, p.gain, p.config.luma_mesh()), (0.5, 1.0, true));
         // Copied beside a model written from this one, it is found there.
         let copy = dir.path().join("copy");
         copy_partner(&model, &main, &copy).unwrap();
@@ -197,8 +199,9 @@ mod tests {
         copy_partner(&model, &base, &dir.path().join("none")).unwrap();
         assert!(!dir.path().join("none").exists(), "nothing to copy without a partner");
         // Named from the weights file too; none without `partner`.
-        let shared = GbaConfig { partner_weight: Some(0.25), ..main.clone() };
-        assert_eq!(load_partner(&model.join("model.safetensors"), &shared).unwrap().unwrap().weight, 0.25);
+        let shared = GbaConfig { partner_weight: Some(0.25), partner_gain: Some(1.5), ..main.clone() };
+        let p = load_partner(&model.join("model.safetensors"), &shared).unwrap().unwrap();
+        assert_eq!((p.weight, p.gain), (0.25, 1.5));
         assert!(load_partner(&model, &base).unwrap().is_none());
         for (bad, says) in [
             (GbaConfig { frames: 3, ..base.clone() }, "2 frames"),
@@ -212,6 +215,10 @@ mod tests {
         for (weight, ok) in [(0.5, true), (0.0, false), (1.0, false), (f32::NAN, false)] {
             let c = GbaConfig { partner_weight: Some(weight), ..main.clone() };
             assert_eq!(c.validate().is_ok(), ok, "{weight}");
+        }
+        for (gain, ok) in [(1.5, true), (0.0, false), (-1.0, false), (f32::INFINITY, false), (f32::NAN, false)] {
+            let c = GbaConfig { partner_gain: Some(gain), ..main.clone() };
+            assert_eq!(c.validate().is_ok(), ok, "{gain}");
         }
         assert!(GbaConfig { partner: Some(" ".into()), ..base }.validate().is_err());
     }

@@ -53,9 +53,9 @@ pub fn softmax_row(logits: &[f32]) -> Vec<f32> {
 
 /// Two networks' readings of the same windows fused: for each row of `k` logits, `(1 - w)`
 /// times `a`'s log-probabilities plus `w` times `b`'s (a weighted geometric mean of the two
-/// distributions), which are the fused reading's logits. Probabilities may stand in for logits
-/// as their logarithms.
-pub fn fuse_rows(a: &[f32], b: &[f32], k: usize, w: f32) -> Vec<f32> {
+/// distributions), times `gain` (1: that mean; 2: the product of the two), which are the fused
+/// reading's logits. Probabilities may stand in for logits as their logarithms.
+pub fn fuse_rows(a: &[f32], b: &[f32], k: usize, w: f32, gain: f32) -> Vec<f32> {
     fn log_softmax(row: &[f32]) -> impl Iterator<Item = f32> + '_ {
         let m = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         let log_sum = row.iter().map(|&x| (x - m).exp()).sum::<f32>().ln() + m;
@@ -63,7 +63,7 @@ pub fn fuse_rows(a: &[f32], b: &[f32], k: usize, w: f32) -> Vec<f32> {
     }
     let mut out = Vec::with_capacity(a.len());
     for (ra, rb) in a.chunks_exact(k).zip(b.chunks_exact(k)) {
-        out.extend(log_softmax(ra).zip(log_softmax(rb)).map(|(x, y)| (1.0 - w) * x + w * y));
+        out.extend(log_softmax(ra).zip(log_softmax(rb)).map(|(x, y)| gain * ((1.0 - w) * x + w * y)));
     }
     out
 }
@@ -166,8 +166,8 @@ mod tests {
     fn the_fused_reading_weighs_the_two_distributions() {
         // Shifting a row's logits leaves its distribution, and so the fusion, as it was.
         let (a, b) = ([2.0f32, 0.0, -1.0], [0.0f32, 3.0, 0.0]);
-        let fused = fuse_rows(&a, &b, 3, 0.25);
-        let shifted = fuse_rows(&a.map(|x| x + 7.0), &b.map(|x| x - 2.0), 3, 0.25);
+        let fused = fuse_rows(&a, &b, 3, 0.25, 1.0);
+        let shifted = fuse_rows(&a.map(|x| x + 7.0), &b.map(|x| x - 2.0), 3, 0.25, 1.0);
         for (x, y) in fused.iter().zip(&shifted) {
             assert!((x - y).abs() < 1e-5, "{fused:?} vs {shifted:?}");
         }
@@ -178,10 +178,24 @@ mod tests {
             assert!((pf[i] - want / norm).abs() < 1e-5, "{pf:?}");
         }
         // a's class wins at a small share of b, b's at a large one; two rows are fused apart.
-        assert_eq!(argmax(&fuse_rows(&a, &b, 3, 0.1)), 0);
-        assert_eq!(argmax(&fuse_rows(&a, &b, 3, 0.9)), 1);
-        let two = fuse_rows(&[a, b].concat(), &[b, a].concat(), 3, 0.25);
+        assert_eq!(argmax(&fuse_rows(&a, &b, 3, 0.1, 1.0)), 0);
+        assert_eq!(argmax(&fuse_rows(&a, &b, 3, 0.9, 1.0)), 1);
+        let two = fuse_rows(&[a, b].concat(), &[b, a].concat(), 3, 0.25, 1.0);
         assert_eq!((argmax(&two[..3]), argmax(&two[3..])), (0, 1));
+        // A gain scales the fused log-probabilities: the same top class, surer above 1; at 2 with
+        // equal shares, the product of the two distributions.
+        let (sure, unsure) =
+            (softmax_row(&fuse_rows(&a, &b, 3, 0.25, 1.5)), softmax_row(&fuse_rows(&a, &b, 3, 0.25, 0.5)));
+        assert_eq!((argmax(&sure), argmax(&unsure)), (argmax(&pf), argmax(&pf)));
+        assert!(
+            sure[argmax(&pf)] > pf[argmax(&pf)] && unsure[argmax(&pf)] < pf[argmax(&pf)],
+            "{sure:?} {pf:?} {unsure:?}"
+        );
+        let product = softmax_row(&fuse_rows(&a, &b, 3, 0.5, 2.0));
+        let norm: f32 = (0..3).map(|j| pa[j] * pb[j]).sum();
+        for i in 0..3 {
+            assert!((product[i] - pa[i] * pb[i] / norm).abs() < 1e-5, "{product:?}");
+        }
     }
 
     #[test]

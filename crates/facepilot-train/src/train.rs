@@ -381,6 +381,7 @@ pub fn train_run(
                 soften_luma: config.soften_luma,
                 partner: config.partner.clone(),
                 partner_weight: config.partner_weight,
+                partner_gain: config.partner_gain,
                 ..cfg.clone()
             };
             if switches != *config {

@@ -56,6 +56,8 @@ struct PartnerWorker {
     /// Each crop's reading, and the µs the worker spent on it.
     done: Receiver<(Option<Vec<f32>>, u64)>,
     weight: f32,
+    /// The fused reading's gain.
+    gain: f32,
     /// The last crop pushed, until `flush` hands it over.
     staged: Option<Vec<u8>>,
     /// A crop handed over whose reading has not been taken yet.
@@ -87,7 +89,7 @@ impl PartnerWorker {
                 }
             })
             .map_err(|e| format!("starting the partner's thread: {e}"))?;
-        Ok(Self { jobs, done, weight: partner.weight, staged: None, in_flight: false, busy_us: 0 })
+        Ok(Self { jobs, done, weight: partner.weight, gain: partner.gain, staged: None, in_flight: false, busy_us: 0 })
     }
 
     /// Hands the staged crop to the worker.
@@ -153,7 +155,7 @@ impl Reader {
         // Probabilities stand in for logits as their logarithms (floored: an underflowed 0).
         let ln = |v: Vec<f32>| -> Vec<f32> { v.into_iter().map(|x| x.max(1e-30).ln()).collect() };
         let k = p.len();
-        Some(softmax_row(&fuse_rows(&ln(p), &ln(q), k, partner.weight)))
+        Some(softmax_row(&fuse_rows(&ln(p), &ln(q), k, partner.weight, partner.gain)))
     }
 
     /// Starts the background work on the last frame pushed: the model's extra views (see
@@ -195,7 +197,7 @@ mod tests {
     #[test]
     fn with_a_partner_each_window_reads_as_the_two_networks_fused() {
         let ((config, net), (pc, pnet)) = (network(), network());
-        let partner = Partner { config: pc.clone(), net: pnet.clone(), weight: 0.4 };
+        let partner = Partner { config: pc.clone(), net: pnet.clone(), weight: 0.4, gain: 1.5 };
         let mut fused = Reader::new(config.clone(), &net).unwrap().with_partner(Some(&partner)).unwrap();
         let (mut alone, mut other) = (StreamingRecognizer::new(config, &net), StreamingRecognizer::new(pc, &pnet));
         let (mut read, mut earlier) = (0, None);
@@ -210,7 +212,7 @@ mod tests {
             assert_eq!(got.is_some(), p.is_some() && q.is_some(), "frame {i}");
             let (Some(got), Some(p), Some(q)) = (got, p, q) else { continue };
             let ln = |v: &[f32]| v.iter().map(|x| x.ln()).collect::<Vec<_>>();
-            let want = softmax_row(&fuse_rows(&ln(&p), &ln(&q), p.len(), 0.4));
+            let want = softmax_row(&fuse_rows(&ln(&p), &ln(&q), p.len(), 0.4, 1.5));
             for (a, b) in got.iter().zip(&want) {
                 assert!((a - b).abs() < 1e-5, "{got:?} vs {want:?}");
             }

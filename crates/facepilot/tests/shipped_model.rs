@@ -238,6 +238,7 @@ fn without_partner(dir: &std::path::Path) -> PathBuf {
     let config = config.as_object_mut().unwrap();
     assert!(config.remove("partner").is_some(), "the shipped model has a partner");
     config.remove("partner_weight");
+    config.remove("partner_gain");
     std::fs::write(dir.join("config.json"), serde_json::to_string(config).unwrap()).unwrap();
     dir.to_path_buf()
 }

@@ -131,13 +131,14 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if let Some(partner) = facepilot_model::folder::load_partner(&a.model, &config)? {
         if !quiet {
             eprintln!(
-                "fused with its partner {} (its share {}): converting the clips for it",
+                "fused with its partner {} (its share {}, gain {}): converting the clips for it",
                 config.partner.as_deref().unwrap_or_default(),
-                partner.weight
+                partner.weight,
+                partner.gain
             );
         }
         let theirs = partner_logits(&partner, &set, &idx, a.batch, a.common.threads)?;
-        logits = facepilot_model::infer::fuse_rows(&logits, &theirs, classes.len(), partner.weight);
+        logits = facepilot_model::infer::fuse_rows(&logits, &theirs, classes.len(), partner.weight, partner.gain);
     }
     let seconds = t0.elapsed().as_secs_f64();
     let e = Evaluation::compute(&set, &idx, &logits);

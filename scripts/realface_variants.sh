@@ -30,12 +30,14 @@ labels="$shared/realface/labels.txt"
 ff() { ffmpeg -nostdin -loglevel error -y -i "$v" "$@"; }
 enc=(-pix_fmt yuv420p -c:v libx264 -crf 20 -an)
 
+# shellcheck source=scripts/realface_cameras.sh
+source "$(dirname "$self")/realface_cameras.sh"
 declare -A filter=(
     [hd]="scale=1920:1080:flags=bicubic"
     [small]="scale=320:180:flags=area"
-    [mirror]="hflip"
-    [dim]="eq=brightness=-0.18:contrast=0.65:saturation=0.8,noise=alls=12:allf=t"
-    [uneven]="vignette=angle=PI/3.2:x0=w*0.8:y0=h*0.4,colorbalance=rs=0.15:gs=0.03:bs=-0.15"
+    [mirror]="${camera[mirror]}"
+    [dim]="${camera[dim]}"
+    [uneven]="${camera[uneven]}"
     [portrait]="crop=270:360:320:0,scale=480:640:flags=bicubic"
     [fps15]="fps=15"
     [fps60]="fps=60"
@@ -45,7 +47,7 @@ for name in "${variants[@]}"; do
     src="video:$dir/$name.mp4"
     case "$name" in
         as_is) src="video:$v" ;;
-        blocky) ff -c:v libx264 -crf 38 -pix_fmt yuv420p -an "$dir/$name.mp4" ;;
+        blocky) ff -c:v libx264 -crf "$blocky_crf" -pix_fmt yuv420p -an "$dir/$name.mp4" ;;
         frames) mkdir -p "$dir/frames"; ff -vf fps=25 -q:v 3 "$dir/frames/%05d.jpg"; src="frames:$dir/frames@25" ;;
         *) ff -vf "${filter[$name]}" "${enc[@]}" "$dir/$name.mp4" ;;
     esac

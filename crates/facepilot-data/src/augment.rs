@@ -162,6 +162,26 @@ pub fn camera_look(rng: &mut Rng, frames: &mut [f32], size: usize) {
     }
 }
 
+/// Brightens or darkens the luminance of a luma-and-mesh window (`T × 3 × size × size`,
+/// normalised; channel 0 the luminance, 1 and 2 the face mesh's lines) by one gain for every
+/// frame, 0.6–1.5× (log-uniform), the lines left as drawn. A network that reads the luminance
+/// of our drawn faces alone reads a real face's crying behind a hand as rest at its own light
+/// and as a smile a tenth brighter: its reading must rest on the lines and the shapes, not on
+/// how bright the face is.
+pub fn luma_gain(rng: &mut Rng, frames: &mut [f32], size: usize) {
+    let plane = size * size;
+    if size == 0 || frames.len() < 3 * plane {
+        return;
+    }
+    let gain = rng.range(0.6f32.ln(), 1.5f32.ln()).exp();
+    let (m, s) = (facepilot_gestures::MEAN[0], facepilot_gestures::STD[0]);
+    for frame in frames.chunks_exact_mut(3 * plane) {
+        for v in &mut frame[..plane] {
+            *v = (((*v * s + m) * gain).clamp(0.0, 1.0) - m) / s;
+        }
+    }
+}
+
 /// Gives a window of `frames` (`T × 3 × size × size`, normalised) a face of other proportions,
 /// the same in every frame: the width and the height stretched apart (0.88–1.12 each) about
 /// the crop's centre, and the lower face moved up or down against the upper (up to 4 % of the
@@ -247,6 +267,35 @@ mod tests {
         let mut tiny = vec![1.0; 3];
         reshape(&mut Rng::new(1), &mut tiny, 0);
         assert_eq!(tiny, vec![1.0; 3]);
+    }
+
+    #[test]
+    fn a_luma_gain_scales_the_luminance_alone_by_one_gain() {
+        let (size, frames) = (6, 3);
+        let plane = size * size;
+        let (m, s) = (facepilot_gestures::MEAN[0], facepilot_gestures::STD[0]);
+        let mut w: Vec<f32> = (0..frames * 3 * plane).map(|i| (((i % 17) + 1) as f32 / 40.0 - m) / s).collect();
+        let before = w.clone();
+        let mut gains = Vec::new();
+        for seed in 0..8 {
+            let mut x = before.clone();
+            luma_gain(&mut Rng::new(seed), &mut x, size);
+            // One gain for every pixel of channel 0 in every frame; the lines' channels untouched.
+            let gain = |i: usize| (x[i] * s + m) / (before[i] * s + m);
+            let g = gain(1);
+            for f in 0..frames {
+                let o = f * 3 * plane;
+                for i in (o + 1)..(o + plane) {
+                    assert!((gain(i) - g).abs() < 1e-3, "{} vs {g}", gain(i));
+                }
+                assert_eq!(x[o + plane..o + 3 * plane], before[o + plane..o + 3 * plane]);
+            }
+            assert!((0.6..=1.5).contains(&g), "{g}");
+            gains.push(g);
+        }
+        assert!(gains.iter().any(|&g| g < 0.95) && gains.iter().any(|&g| g > 1.05), "{gains:?}");
+        luma_gain(&mut Rng::new(1), &mut w[..5], size);
+        assert_eq!(w, before, "a short window is left alone");
     }
 
     #[test]

@@ -217,6 +217,9 @@ pub fn enroll_model(
         facepilot_model::folder::with_new_classes(base, &opts.new_classes, Some(&rows), &widened)?;
         facepilot_model::folder::load(&widened)?
     };
+    // It learns its user's crops as their camera gives them, so it reads them so too: the
+    // exposure range (what brings an unseen face into our drawn faces' light) stays behind.
+    let config = GbaConfig { exposure: None, ..config };
     let base = if opts.new_classes.is_empty() { base.to_path_buf() } else { widened.clone() };
     let mut personal_clips = std::collections::BTreeMap::new();
     for c in cuts.iter().filter(|c| !c.stretched) {
@@ -291,6 +294,7 @@ pub fn enroll_model(
         backdrop: opts.backdrop,
         camera_look: 0.0,
         reshape: 0.0,
+        luma_gain: 0.0,
         time_budget: (opts.time_budget_s > 0.0)
             .then_some(TimeBudget { seconds: opts.time_budget_s, spare_epochs: SPARE_EPOCHS }),
     };

@@ -70,6 +70,13 @@ pub struct GbaConfig {
     /// reading on drawn validation clips (`facepilot eval`); a gain changes no reading's top
     /// class, only how sure it is against the thresholds. Absent: 1.
     pub partner_gain: Option<f32>,
+    /// The range `[low, high]` of the face's mean luma (0–1, the crop's centre) that the live
+    /// path and `eval` bring each crop into before this network reads it
+    /// (`facepilot_gestures::exposure`): a darker crop brightened to `low` (at most 3×), a
+    /// brighter one darkened to `high`, one within it left alone. Our drawn faces lie within
+    /// about [0.56, 0.84]; a real face through a dim camera or in the shade does not. Absent:
+    /// the crop as it comes. A partner reads the crop by its own config's.
+    pub exposure: Option<[f32; 2]>,
 }
 
 /// The `input` of a model that reads the crop's luminance and a face mesh's lips, brows and outline.
@@ -200,6 +207,11 @@ impl GbaConfig {
         }
         if self.partner_gain.is_some_and(|g| !(g > 0.0 && g.is_finite())) {
             return Err(format!("partner_gain {:?} must be a positive number", self.partner_gain));
+        }
+        if let Some([low, high]) = self.exposure
+            && !(low > 0.0 && low <= high && high <= 1.0)
+        {
+            return Err(format!("exposure {:?} must be a range [low, high] within (0, 1]", self.exposure));
         }
         if self.image_size < 32 {
             return Err(format!("image_size {} must be at least 32 (GhostNet's stride)", self.image_size));
@@ -351,6 +363,22 @@ mod tests {
         for bad in [f32::INFINITY, f32::NAN, 11.0] {
             let e = GbaConfig::new().with_neutral_bias(Some(bad)).validate().unwrap_err();
             assert!(e.contains("neutral_bias"), "{e}");
+        }
+    }
+
+    #[test]
+    fn an_exposure_range_is_checked_and_read_back() {
+        let c = GbaConfig::new().with_exposure(Some([0.7, 0.85]));
+        assert!(c.validate().is_ok());
+        let back: GbaConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back.exposure, Some([0.7, 0.85]));
+        let mut old = serde_json::to_value(GbaConfig::new()).unwrap();
+        old.as_object_mut().unwrap().remove("exposure");
+        let absent: GbaConfig = serde_json::from_value(old).unwrap();
+        assert_eq!(absent.exposure, None, "configs written before it");
+        for bad in [[0.0, 0.5], [0.9, 0.8], [0.5, 1.5], [f32::NAN, 0.8], [0.5, f32::INFINITY]] {
+            let e = GbaConfig::new().with_exposure(Some(bad)).validate().unwrap_err();
+            assert!(e.contains("exposure"), "{e}");
         }
     }
 

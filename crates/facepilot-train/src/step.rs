@@ -25,6 +25,8 @@ pub struct Variation {
     pub camera_look: f32,
     /// [`TrainOptions::reshape`](crate::TrainOptions::reshape).
     pub reshape: f32,
+    /// [`TrainOptions::luma_gain`](crate::TrainOptions::luma_gain).
+    pub luma_gain: f32,
 }
 
 /// Writes the normalised, augmented windows of `idx` and their labels.
@@ -36,7 +38,7 @@ pub fn fill_batch(
     rng_seed: u64,
     train: bool,
 ) -> (Vec<f32>, Vec<i64>) {
-    let Variation { augment, idle_windows, backdrop, camera_look, reshape } = variation;
+    let Variation { augment, idle_windows, backdrop, camera_look, reshape, luma_gain } = variation;
     let s = set.size;
     let neutral = set.classes.iter().position(|c| c == "neutral");
     let per = sampling.frames * 3 * s * s;
@@ -70,6 +72,9 @@ pub fn fill_batch(
             }
             if train && reshape > 0.0 && rng.chance(reshape) {
                 augment::reshape(&mut rng, dst, s);
+            }
+            if train && luma_gain > 0.0 && rng.chance(luma_gain) {
+                augment::luma_gain(&mut rng, dst, s);
             }
             label as i64
         })

@@ -73,6 +73,11 @@ pub struct TrainOptions {
     /// drawn faces keep one layout of eyes, mouth and chin, real ones do not.
     #[serde(default)] // runs saved before the option existed had none
     pub reshape: f32,
+    /// For a luma-and-mesh network: share of training windows whose luminance (channel 0) is
+    /// brightened or darkened (`augment::luma_gain`), the mesh's lines left as drawn: a real
+    /// face's light is not our drawn faces', and the reading must not turn on it.
+    #[serde(default)] // runs saved before the option existed had none
+    pub luma_gain: f32,
     /// A limit on this invocation's time, `None` for none: enrollment promises its user a
     /// model within minutes on whatever machine they have.
     #[serde(default)] // runs saved before the option existed had none
@@ -124,6 +129,7 @@ impl Default for TrainOptions {
             backdrop: 0.0,
             camera_look: 0.0,
             reshape: 0.0,
+            luma_gain: 0.0,
             time_budget: None,
         }
     }
@@ -382,6 +388,7 @@ pub fn train_run(
                 partner: config.partner.clone(),
                 partner_weight: config.partner_weight,
                 partner_gain: config.partner_gain,
+                exposure: config.exposure,
                 ..cfg.clone()
             };
             if switches != *config {
@@ -467,6 +474,7 @@ pub fn train_run(
                     backdrop: opts.backdrop,
                     camera_look: opts.camera_look,
                     reshape: opts.reshape,
+                    luma_gain: opts.luma_gain,
                 },
                 opts.seed ^ ((epoch as u64) << 32 | step as u64),
                 true,

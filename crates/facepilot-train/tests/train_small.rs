@@ -59,6 +59,7 @@ fn a_short_training_run_rises_well_above_chance_resumes_where_it_stopped_and_fin
         backdrop: 0.0,
         camera_look: 0.0,
         reshape: 0.0,
+        luma_gain: 0.0,
         time_budget: None,
     };
     let train: Vec<usize> = (0..set.clips.len()).collect();

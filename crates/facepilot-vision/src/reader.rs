@@ -1,7 +1,9 @@
 //! What reads the face crops: the model's network fed the input its config asks for (the crop's
 //! RGB, or the face mesh's lines over its luminance, [`crate::mesh_input`]), and, for a model
 //! with a partner ([`GbaConfig::partner`]), the partner on the same crops on a thread of its
-//! own, the two readings fused ([`fuse_rows`]).
+//! own, the two readings fused ([`fuse_rows`]). A network whose config has an `exposure` range
+//! ([`GbaConfig::exposure`]) reads each crop brightened or darkened into it; the other network
+//! reads the crop as it came, unless its own config says so too.
 
 use std::sync::mpsc::{Receiver, Sender, channel};
 
@@ -17,6 +19,8 @@ struct Network {
     recognizer: StreamingRecognizer,
     /// For a network that reads the luma-and-mesh input: the face mesh that converts each crop.
     mesh_input: Option<MeshInput>,
+    /// The crop as the network reads it, for a config with an `exposure` range.
+    exposed: Vec<u8>,
 }
 
 impl Network {
@@ -26,11 +30,21 @@ impl Network {
             (true, None) => Some(MeshInput::new()?),
             (true, Some(radius)) => Some(MeshInput::softened(radius)?),
         };
-        Ok(Self { recognizer: StreamingRecognizer::new(config, net), mesh_input })
+        Ok(Self { recognizer: StreamingRecognizer::new(config, net), mesh_input, exposed: Vec::new() })
     }
 
     /// Takes a crop of the network's size.
     fn push(&mut self, crop: &[u8]) -> Option<Vec<f32>> {
+        let config = self.recognizer.config();
+        let crop = match config.exposure {
+            Some(range) => {
+                self.exposed.clear();
+                self.exposed.extend_from_slice(crop);
+                facepilot_gestures::expose(&mut self.exposed, config.image_size, range);
+                &self.exposed[..]
+            }
+            None => crop,
+        };
         match &mut self.mesh_input {
             Some(m) => self.recognizer.push(&m.convert(crop, self.recognizer.config().image_size)),
             None => self.recognizer.push(crop),
@@ -223,5 +237,23 @@ mod tests {
         // After a reset both wait for a full window again.
         fused.reset();
         assert!(fused.push(&[0; 32 * 32 * 3]).is_none());
+    }
+
+    #[test]
+    fn with_an_exposure_range_a_dark_crop_reads_as_the_crop_brightened() {
+        let (config, net) = network();
+        let exposed = GbaConfig { exposure: Some([0.7, 0.85]), ..config.clone() };
+        let (mut reader, mut plain) = (Reader::new(exposed, &net).unwrap(), Reader::new(config.clone(), &net).unwrap());
+        let mut alone = StreamingRecognizer::new(config, &net);
+        for i in 0..4u32 {
+            let dark: Vec<u8> = (0..32 * 32 * 3u32).map(|j| ((j * 7 + i * 31) % 60) as u8).collect();
+            let mut bright = dark.clone();
+            assert!(facepilot_gestures::expose(&mut bright, 32, [0.7, 0.85]) > 2.0);
+            let (got, raw, want) = (reader.push(&dark), plain.push(&dark), alone.push(&bright));
+            assert_eq!(got, want, "frame {i}");
+            if let (Some(got), Some(raw)) = (got, raw) {
+                assert_ne!(got, raw, "the dark crop as it came reads otherwise");
+            }
+        }
     }
 }

@@ -73,18 +73,31 @@ fn scores_csv(set: &ClipSet, logits: &[f32]) -> String {
     out
 }
 
+/// Every frame brought into a network's exposure range (`GbaConfig::exposure`), as the live path
+/// brings each crop; none: as they are.
+fn expose_all(set: &mut ClipSet, range: Option<[f32; 2]>) {
+    let Some(range) = range else { return };
+    let size = set.size;
+    set.clips.iter_mut().flat_map(|c| c.frames.iter_mut()).for_each(|f| {
+        facepilot_gestures::expose(f, size, range);
+    });
+}
+
 /// A partner's logits of every clip in `idx`, its input made from the clips' RGB as the live path
 /// makes it (the face mesh's lines, for a luma-and-mesh partner), read with its own views, of
-/// the windows ending a frame earlier.
+/// the windows ending a frame earlier (its own `exposure`, if any, first).
 fn partner_logits(partner: &Partner, set: &ClipSet, idx: &[usize], batch: usize, threads: usize) -> Result<Vec<f32>> {
     let c = &partner.config;
-    // A copy of the clips only for a partner that reads them converted.
+    // A copy of the clips only for a partner that reads them otherwise: exposed, converted.
     let converted;
-    let set = if c.luma_mesh() {
+    let set = if c.luma_mesh() || c.exposure.is_some() {
         let mut own = set.clone();
-        let mut frames: Vec<&mut Vec<u8>> = own.clips.iter_mut().flat_map(|clip| clip.frames.iter_mut()).collect();
-        facepilot_vision::mesh_input::convert_all(&mut frames, set.size, c.soften_luma, threads)
-            .map_err(anyhow::Error::msg)?;
+        expose_all(&mut own, c.exposure);
+        if c.luma_mesh() {
+            let mut frames: Vec<&mut Vec<u8>> = own.clips.iter_mut().flat_map(|clip| clip.frames.iter_mut()).collect();
+            facepilot_vision::mesh_input::convert_all(&mut frames, set.size, c.soften_luma, threads)
+                .map_err(anyhow::Error::msg)?;
+        }
         converted = own;
         &converted
     } else {
@@ -116,6 +129,15 @@ pub fn run(a: EvalArgs) -> Result<()> {
             eprintln!("skipped {} clip folders (e.g. {}: {})", set.skipped.len(), set.skipped[0].0, set.skipped[0].1);
         }
     }
+    // The partner reads the clips as they were loaded (`partner_logits`), this network as its config says.
+    let mut exposed = None;
+    let main_set = if config.exposure.is_some() {
+        let mut own = set.clone();
+        expose_all(&mut own, config.exposure);
+        &*exposed.insert(own)
+    } else {
+        &set
+    };
     let fast = FastGba::new(&net);
     let idx: Vec<usize> = (0..set.clips.len()).collect();
     let t0 = std::time::Instant::now();
@@ -126,7 +148,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         ..config.clone()
     }
     .readout();
-    let mut logits = predict_windows(&fast, &set, sampling, &idx, a.batch, &readout);
+    let mut logits = predict_windows(&fast, main_set, sampling, &idx, a.batch, &readout);
     // A partner reads the same clips as the live path gives it each crop, the readings fused.
     if let Some(partner) = facepilot_model::folder::load_partner(&a.model, &config)? {
         if !quiet {

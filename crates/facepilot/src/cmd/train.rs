@@ -123,6 +123,11 @@ pub struct TrainArgs {
     /// (our drawn faces keep one layout of eyes, mouth and chin; real ones do not). 0 = none.
     #[arg(long, default_value_t = 0.0, value_parser = super::share)]
     reshape: f32,
+    /// With --input luma-mesh: share of training windows whose luminance is brightened or
+    /// darkened (0.6–1.5×, the same in every frame), the mesh's lines left as drawn (a real
+    /// face's light is not our drawn faces'). 0 = none.
+    #[arg(long, default_value_t = 0.0, value_parser = super::share)]
+    luma_gain: f32,
     /// What the data's frames hold: the camera's RGB, or (`luma-mesh`) a face mesh's lines over
     /// the luminance, as `facepilot mesh-input` writes them; recorded in config.json, so the live
     /// path converts its crops the same way. With --init-model an RGB model's first
@@ -255,6 +260,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
     if a.frames == 0 || a.stride == 0 {
         bail!("--frames and --stride must be at least 1");
     }
+    if a.luma_gain > 0.0 && a.input != Input::LumaMesh {
+        bail!("--luma-gain varies a luma-and-mesh input's luminance: give --input luma-mesh too");
+    }
     let sampling = Sampling { frames: a.frames, stride: a.stride };
     let mut set = load(&a.data[0], a.classes.as_deref(), a.size, sampling.span(), quiet)?;
     for more in &a.data[1..] {
@@ -296,6 +304,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         backdrop: 0.0,
         camera_look: a.camera_look,
         reshape: a.reshape,
+        luma_gain: a.luma_gain,
         time_budget: None,
     };
     let kind = match a.split {

@@ -135,7 +135,9 @@ pub fn camera_look(rng: &mut Rng, frames: &mut [f32], size: usize) {
     for frame in frames.chunks_exact_mut(3 * plane) {
         for i in 0..plane {
             let rgb: [f32; 3] = std::array::from_fn(|ch| (frame[ch * plane + i] * std[ch] + mean[ch]) * gain[ch]);
-            let grey = 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2];
+            let grey = facepilot_gestures::LUMA[0] * rgb[0]
+                + facepilot_gestures::LUMA[1] * rgb[1]
+                + facepilot_gestures::LUMA[2] * rgb[2];
             for (ch, v) in rgb.iter().enumerate() {
                 frame[ch * plane + i] = (grey + saturation * (v - grey)).clamp(0.0, 1.0).powf(gamma);
             }

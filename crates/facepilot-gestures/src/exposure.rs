@@ -4,8 +4,7 @@
 //! is. A real face through a dim camera reads as rest (or as a wink, one eye in shadow) only
 //! because no drawn face was that dark; the networks were never taught brightness.
 
-/// Rec. 601 luma weights.
-const LUMA: [f32; 3] = [0.299, 0.587, 0.114];
+use crate::LUMA;
 
 /// The most a crop is brightened by, so that a black frame's noise is not stretched into a face.
 pub const MAX_GAIN: f32 = 3.0;

@@ -17,5 +17,5 @@ pub mod warp;
 pub use classes::{CLASSES, CUSTOM_GESTURES, class_id, gesture_id, gesture_name, mirrored};
 pub use exposure::expose;
 pub use npy::{NpyArray, NpyError};
-pub use preprocess::{MEAN, STD, Square, crop_resize, normalise_into};
+pub use preprocess::{LUMA, MEAN, STD, Square, crop_resize, normalise_into};
 pub use warp::Augment;

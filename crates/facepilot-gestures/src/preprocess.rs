@@ -6,6 +6,8 @@
 pub const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 /// Per-channel standard deviation of the ImageNet normalisation.
 pub const STD: [f32; 3] = [0.229, 0.224, 0.225];
+/// Rec. 601 luma weights of R, G and B: a pixel's brightness, wherever one is measured.
+pub const LUMA: [f32; 3] = [0.299, 0.587, 0.114];
 
 /// A square region of a frame, in pixels (may reach outside the frame: edges are clamped).
 #[derive(Debug, Clone, Copy, PartialEq)]

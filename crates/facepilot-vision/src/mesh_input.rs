@@ -10,6 +10,8 @@
 //! into it for training and evaluation, and [`crate::pipeline::Pipeline`] turns each live crop
 //! into it, both through [`MeshInput::convert`].
 
+use facepilot_gestures::LUMA;
+
 use crate::face_mesh::{FaceMesh, Mesh};
 
 /// Below this face flag the mesh is not drawn: its points would be noise.
@@ -145,7 +147,7 @@ pub fn draw(crop: &[u8], side: usize, mesh: Option<&Mesh>) -> Vec<u8> {
     }
     for (i, px) in out.chunks_exact_mut(3).enumerate() {
         let p = &crop[i * 3..i * 3 + 3];
-        let y = 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32;
+        let y = LUMA[0] * p[0] as f32 + LUMA[1] * p[1] as f32 + LUMA[2] * p[2] as f32;
         px[0] = y.round().clamp(0.0, 255.0) as u8;
         px[1] = (lips[i] * 255.0).round() as u8;
         px[2] = (rest[i] * 255.0).round() as u8;

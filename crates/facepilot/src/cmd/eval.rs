@@ -117,7 +117,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let quiet = a.common.quiet || a.common.json;
     // A rewritten count on a terminal; in a log, the final count alone.
     let tty = std::io::stderr().is_terminal();
-    let set = ClipSet::load(&a.data, Some(&classes), config.image_size, sampling.span(), &|done, total| {
+    let mut set = ClipSet::load(&a.data, Some(&classes), config.image_size, sampling.span(), &|done, total| {
         if !quiet && ((tty && done % 100 == 0) || done == total) {
             eprint!("\rloading {done}/{total} clips");
         }
@@ -129,15 +129,6 @@ pub fn run(a: EvalArgs) -> Result<()> {
             eprintln!("skipped {} clip folders (e.g. {}: {})", set.skipped.len(), set.skipped[0].0, set.skipped[0].1);
         }
     }
-    // The partner reads the clips as they were loaded (`partner_logits`), this network as its config says.
-    let mut exposed = None;
-    let main_set = if config.exposure.is_some() {
-        let mut own = set.clone();
-        expose_all(&mut own, config.exposure);
-        &*exposed.insert(own)
-    } else {
-        &set
-    };
     let fast = FastGba::new(&net);
     let idx: Vec<usize> = (0..set.clips.len()).collect();
     let t0 = std::time::Instant::now();
@@ -148,19 +139,27 @@ pub fn run(a: EvalArgs) -> Result<()> {
         ..config.clone()
     }
     .readout();
-    let mut logits = predict_windows(&fast, main_set, sampling, &idx, a.batch, &readout);
-    // A partner reads the same clips as the live path gives it each crop, the readings fused.
-    if let Some(partner) = facepilot_model::folder::load_partner(&a.model, &config)? {
-        if !quiet {
-            eprintln!(
-                "fused with its partner {} (its share {}, gain {}): converting the clips for it",
-                config.partner.as_deref().unwrap_or_default(),
-                partner.weight,
-                partner.gain
-            );
-        }
-        let theirs = partner_logits(&partner, &set, &idx, a.batch, a.common.threads)?;
-        logits = facepilot_model::infer::fuse_rows(&logits, &theirs, classes.len(), partner.weight, partner.gain);
+    // A partner reads the same clips as the live path gives it each crop (by its own config, from
+    // the clips as loaded: first), the readings fused.
+    let partner = facepilot_model::folder::load_partner(&a.model, &config)?;
+    let theirs = partner
+        .as_ref()
+        .map(|partner| {
+            if !quiet {
+                eprintln!(
+                    "fused with its partner {} (its share {}, gain {}): converting the clips for it",
+                    config.partner.as_deref().unwrap_or_default(),
+                    partner.weight,
+                    partner.gain
+                );
+            }
+            partner_logits(partner, &set, &idx, a.batch, a.common.threads)
+        })
+        .transpose()?;
+    expose_all(&mut set, config.exposure);
+    let mut logits = predict_windows(&fast, &set, sampling, &idx, a.batch, &readout);
+    if let (Some(partner), Some(theirs)) = (&partner, &theirs) {
+        logits = facepilot_model::infer::fuse_rows(&logits, theirs, classes.len(), partner.weight, partner.gain);
     }
     let seconds = t0.elapsed().as_secs_f64();
     let e = Evaluation::compute(&set, &idx, &logits);
